@@ -43,7 +43,9 @@ def wrap_pi(angle: float) -> float:
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def euler_rates_from_body_rates(phi: float, theta: float, p: float, q: float, r: float) -> tuple[float, float, float]:
+def euler_rates_from_body_rates(
+    phi: float, theta: float, p: float, q: float, r: float
+) -> tuple[float, float, float]:
     """Euler-angle rates [rad/s] from body rates [rad/s], Eq. 3.3-3.4 (same in either frame pair).
 
     Singular at θ = ±π/2; ``cos θ`` is clamped away from zero (|cos θ| ≥ 1e-6).

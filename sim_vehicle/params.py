@@ -8,19 +8,40 @@ flags on the command line override the file.
 from __future__ import annotations
 
 import math
+import numbers
 import tomllib
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 
 class ConfigError(ValueError):
     """A bad parameter, flag or vehicle file.  The message is one user-facing line."""
 
 
+def _check_type(name: str, kind: Any, v: Any) -> None:
+    """A field's value must match its annotated kind (float accepts ints; bool is not a number)."""
+    if kind == "bool":
+        ok = isinstance(v, (bool, np.bool_))
+    elif kind == "int":
+        ok = isinstance(v, numbers.Integral) and not isinstance(v, (bool, np.bool_))
+    elif kind == "float":
+        ok = isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_))
+    elif kind == "str":
+        ok = isinstance(v, str)
+    else:
+        return
+    if not ok:
+        what = {"bool": "true or false", "int": "an integer", "float": "a number", "str": "a string"}[kind]
+        raise ConfigError(f"{name} must be {what}, got {v!r}")
+
+
 def _check_fields(obj: Any, nonneg: set[str] = frozenset(), positive: set[str] = frozenset()) -> None:
     for f in fields(obj):
         v = getattr(obj, f.name)
+        _check_type(f.name, f.type, v)
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             continue
         if not math.isfinite(v):
@@ -114,7 +135,7 @@ class SimConfig:
     def __post_init__(self) -> None:
         _check_fields(
             self,
-            nonneg={"disturbance_scale", "wind_speed", "gust_amplitude", "sensor_noise"},
+            nonneg={"seed", "disturbance_scale", "wind_speed", "gust_amplitude", "sensor_noise"},
             positive={"dt"},
         )
         if self.dt > 0.01:

@@ -1,0 +1,1 @@
+"""Reproducible experiments whose printed numbers and figures the docs refer to (run with ``python -m``)."""

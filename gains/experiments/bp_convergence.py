@@ -1,0 +1,92 @@
+"""Can plain gradient descent with α = 0.001 (thesis 5.3) fit the gain in 1000 epochs?
+
+    python -m gains.experiments.bp_convergence [--data gains/data/dataset.npz] [--n 70000]
+                                               [--channels x,z,phi] [--out docs/figures]
+
+For each channel: the 2-16-16-1 network trained (a) as the thesis says — full-batch gradient
+descent, α = 0.001, 1000 epochs (validation early stopping off, so the whole curve shows) —
+(b) the documented Adam variant (α = 0.001, mini-batches of 4096, 100 epochs), and (c) LM
+(``gains.lm``, 100 epochs), on the first ``n`` training samples (full-batch GD's step is the mean
+gradient, so its curve per epoch does not depend on n beyond sampling noise).  Writes
+``bp_convergence.png`` (validation NMSE against epoch) and ``bp_convergence.json``; prints the
+final validation NMSE of each.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from gains import dataset
+from gains.bp import BPConfig, train_bp
+from gains.fit import fit_normalisation, normalised
+from gains.lm import LMConfig, train_lm
+from gains.train import DEFAULT_DATA
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=Path, default=DEFAULT_DATA)
+    ap.add_argument("--n", type=int, default=70_000)
+    ap.add_argument("--channels", default="x,z,phi")
+    ap.add_argument("--epochs", type=int, default=1000)
+    ap.add_argument("--out", type=Path, default=Path("docs/figures"))
+    args = ap.parse_args(argv)
+    torch.set_num_threads(1)
+    if not args.data.is_file():
+        print(f"error: {args.data} not found (run `quadlink train` first or pass --data)", file=sys.stderr)
+        return 2
+    ds = dataset.load(args.data)
+    chans = args.channels.split(",")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(chans), figsize=(5 * len(chans), 4), squeeze=False)
+    res: dict[str, dict[str, object]] = {}
+    for ax, ch in zip(axes[0], chans, strict=True):
+        cd = ds.channels[ch]
+        norm = fit_normalisation(cd)
+        Xtr, ytr = normalised(cd, norm, "train")
+        Xva, yva = normalised(cd, norm, "val")
+        Xtr, ytr = Xtr[: args.n], ytr[: args.n]
+        var = float(np.var(yva))
+        data = (Xtr, ytr, Xva, yva)
+        runs = {
+            "GD α=0.001 (thesis)": (train_bp, BPConfig(max_epochs=args.epochs, max_fail=10**9)),
+            "Adam α=0.001 (variant)": (train_bp, BPConfig(max_epochs=100, optimizer="adam", max_fail=10**9)),
+            "LM 2-16-1": (train_lm, LMConfig(max_epochs=100, max_fail=10**9)),
+        }
+        res[ch] = {}
+        for label, (fn, cfg) in runs.items():
+            _, log = fn(*data, cfg, seed=0)
+            nmse = np.asarray(log.history_val) / var
+            ax.semilogy(np.arange(1, len(nmse) + 1), nmse, label=label)
+            res[ch][label] = {"final_val_nmse": float(nmse[-1]), "epochs": log.epochs, "seconds": log.seconds}
+            print(
+                f"{ch:6s} {label:24s} epochs {log.epochs:5d}  final val NMSE {nmse[-1]:.4f}  "
+                f"{log.seconds:.1f} s"
+            )
+        ax.set_xscale("log")
+        ax.set_xlabel("epoch")
+        ax.set_ylabel("validation NMSE (MSE / var k)")
+        ax.set_title(f"channel {ch}, n = {len(ytr)}")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    args.out.mkdir(parents=True, exist_ok=True)
+    fig.savefig(args.out / "bp_convergence.png", dpi=80)
+    plt.close(fig)
+    (args.out / "bp_convergence.json").write_text(json.dumps(res, indent=1) + "\n")
+    print(f"wrote {args.out / 'bp_convergence.png'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,120 @@
+"""Splice generated tables into docs/gains.md (between ``<!-- name:begin -->`` / ``<!-- name:end -->``).
+
+    python -m gains.experiments.update_gains_doc [--doc docs/gains.md]
+
+Blocks and their sources (each produced by the command named in the block):
+
+* ``report``   ← gains/weights/report.md          (``quadlink train ...``, command inside)
+* ``flight``   ← docs/figures/gains_in_flight.json (``python -m gains.experiments.gains_in_flight``)
+* ``bpconv``   ← docs/figures/bp_convergence.json  (``python -m gains.experiments.bp_convergence``)
+* ``bench``    ← docs/figures/bench_nets.json      (``python -m gains.bench_nets --json > ...``)
+
+A missing source leaves its block saying so.  No number in these blocks is typed by hand.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+FIG = ROOT / "docs" / "figures"
+
+
+def _report() -> str:
+    p = ROOT / "gains" / "weights" / "report.md"
+    if not p.is_file():
+        return "_gains/weights/report.md not found: run `quadlink train`._"
+    text = p.read_text().split("\n", 2)[-1]  # drop the title line
+    return "Source: `gains/weights/report.md` (written by the training run).\n" + text.replace(
+        "\n## ", "\n#### "
+    )
+
+
+def _flight() -> str:
+    p = FIG / "gains_in_flight.json"
+    if not p.is_file():
+        return "_run `python -m gains.experiments.gains_in_flight`._"
+    d = json.loads(p.read_text())
+    cfg = d.pop("_config")
+    lines = [
+        f"Source: `python -m gains.experiments.gains_in_flight` (duration {cfg['duration']} s, disturbance "
+        f"scale {cfg['dist_scale']}, seed {cfg['seed']}) → `docs/figures/gains_in_flight.json`.",
+        "",
+        "| controller | RMS e_x [m] | RMS e_y [m] | RMS e_z [m] | max e_x | max e_y | max e_z "
+        "| mean k_1..k_6 |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for c, s in d.items():
+        r, m = s["rms_pos_err_xyz"], s["max_pos_err_xyz"]
+        k = ", ".join(f"{v:.3g}" for v in s["mean_k"])
+        lines.append(
+            f"| {c} | {r[0]:.4f} | {r[1]:.4f} | {r[2]:.4f} | {m[0]:.4f} | {m[1]:.4f} | {m[2]:.4f} | {k} |"
+        )
+    return "\n".join(lines)
+
+
+def _bpconv() -> str:
+    p = FIG / "bp_convergence.json"
+    if not p.is_file():
+        return "_run `python -m gains.experiments.bp_convergence`._"
+    d = json.loads(p.read_text())
+    lines = [
+        "Source: `python -m gains.experiments.bp_convergence` → `docs/figures/bp_convergence.json`.",
+        "",
+        "| channel | method | epochs | final validation NMSE | time [s] |",
+        "|---|---|---|---|---|",
+    ]
+    for ch, runs in d.items():
+        for label, r in runs.items():
+            lines.append(
+                f"| {ch} | {label} | {r['epochs']} | {r['final_val_nmse']:.4f} | {r['seconds']:.1f} |"
+            )
+    return "\n".join(lines)
+
+
+def _bench() -> str:
+    p = FIG / "bench_nets.json"
+    if not p.is_file():
+        return "_run `python -m gains.bench_nets --json > docs/figures/bench_nets.json`._"
+    d = json.loads(p.read_text())
+    lines = [
+        "Source: `python -m gains.bench_nets --json > docs/figures/bench_nets.json` (one run, this machine).",
+        "",
+        "| network | 6-channel gain evaluation, numpy [µs] | same in torch [µs] | torch / numpy |",
+        "|---|---|---|---|",
+    ]
+    for m, v in d["gain_eval_us"].items():
+        lines.append(f"| {m} | {v:.1f} | {d['torch_eval_us'][m]:.1f} | {d['torch_over_numpy'][m]:.2f} |")
+    lines += ["", "| controller | one controller step [µs] |", "|---|---|"]
+    lines += [f"| {n} | {v:.1f} |" for n, v in d["controller_step_us"].items()]
+    if "bp_epoch_s" in d:
+        lines += [
+            "",
+            f"Training cost on {d['n_train']} samples, {d['threads']} thread: BP (full-batch GD) "
+            f"{d['bp_epoch_s']:.3f} s/epoch, LM {d['lm_epoch_s']:.3f} s/epoch "
+            f"({d['lm_solves_per_epoch']:.1f} solves/epoch).",
+        ]
+    return "\n".join(lines)
+
+
+BLOCKS = {"report": _report, "flight": _flight, "bpconv": _bpconv, "bench": _bench}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--doc", type=Path, default=ROOT / "docs" / "gains.md")
+    args = ap.parse_args(argv)
+    text = args.doc.read_text()
+    for name, fn in BLOCKS.items():
+        pat = re.compile(rf"(<!-- {name}:begin -->\n).*?(<!-- {name}:end -->)", re.S)
+        text, n = pat.subn(lambda m, fn=fn: m.group(1) + fn() + "\n" + m.group(2), text)
+        print(f"{name}: {'updated' if n else 'no block'}")
+    args.doc.write_text(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,150 @@
+"""Shared pieces of the three trainers: per-channel data, normalisation, metrics, stopping rule.
+
+All trainers work in normalised units (inputs and target mapped to [-1, 1] by
+:class:`quadlink.control.networks.Normalisation`, which is saved with the weights) and report
+errors in the gain's own units after the flight-side clamp, i.e. on exactly what flies.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from quadlink.control.networks import Normalisation
+
+IN_PERCENTILES = (0.5, 99.5)  # training range of (e, ė): inputs outside are clipped
+
+
+@dataclass
+class ChannelData:
+    """One channel's samples.  X_*: (N, 2) raw (e, ė) [m, m/s or rad, rad/s]; y_*: (N,) target k.
+
+    eta: the adaptive law's floor η of this channel (k_min of the clamp, Eq. 4.79).
+    """
+
+    channel: str
+    X_train: np.ndarray
+    y_train: np.ndarray
+    X_val: np.ndarray
+    y_val: np.ndarray
+    X_test: np.ndarray
+    y_test: np.ndarray
+    eta: float
+
+    def split(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        return getattr(self, f"X_{name}"), getattr(self, f"y_{name}")
+
+
+def fit_normalisation(cd: ChannelData) -> Normalisation:
+    """Normalisation from the training split only: input range = 0.5/99.5 percentiles of (e, ė)
+    (so a few outliers do not squeeze the bulk of the data), output range = min/max of k,
+    k_min = η, k_max = max training k."""
+    lo = np.percentile(cd.X_train, IN_PERCENTILES[0], axis=0)
+    hi = np.percentile(cd.X_train, IN_PERCENTILES[1], axis=0)
+    span = np.maximum(hi - lo, 1e-9)
+    hi = lo + span
+    y_lo, y_hi = float(np.min(cd.y_train)), float(np.max(cd.y_train))
+    if y_hi - y_lo < 1e-12:
+        y_hi = y_lo + 1e-12
+    k_min = float(cd.eta) if cd.eta > 0 else max(y_lo, 1e-9)
+    return Normalisation(lo, hi, y_lo, y_hi, k_min, max(y_hi, k_min))
+
+
+def normalised(cd: ChannelData, norm: Normalisation, name: str) -> tuple[np.ndarray, np.ndarray]:
+    X, y = cd.split(name)
+    return norm.inputs(X), norm.targets(y)
+
+
+def metrics(predict_k: Callable[[np.ndarray], np.ndarray], cd: ChannelData) -> dict[str, float]:
+    """MSE, RMSE [k units²/k units] and NMSE (MSE / variance of the target) on train/val/test,
+    for ``predict_k`` mapping raw (N, 2) inputs to k (clamped, as in flight)."""
+    out: dict[str, float] = {}
+    for name in ("train", "val", "test"):
+        X, y = cd.split(name)
+        err = predict_k(X) - y
+        mse = float(np.mean(err * err)) if len(y) else float("nan")
+        var = float(np.var(y)) if len(y) else float("nan")
+        out[f"mse_{name}"] = mse
+        out[f"rmse_{name}"] = float(np.sqrt(mse))
+        out[f"nmse_{name}"] = mse / var if var > 0 else float("nan")
+    return out
+
+
+def binned_floor(cd: ChannelData, norm: Normalisation, bins: int = 48) -> float:
+    """Test MSE of a nonparametric reference: the mean training k in each cell of a bins×bins grid
+    over the normalised (e, ė).  k of the adaptive law depends on its history (k̄, |u_l|), not
+    only on (e, ė); this estimate of E[k | e, ė] shows how much of the error no function of
+    (e, ė) can remove.  Reported next to the networks' errors; not used for training."""
+
+    def cell(X: np.ndarray) -> np.ndarray:
+        xn = norm.inputs(X)
+        ij = np.clip(((xn + 1.0) * 0.5 * bins).astype(int), 0, bins - 1)
+        return ij[:, 0] * bins + ij[:, 1]
+
+    c_tr = cell(cd.X_train)
+    sums = np.bincount(c_tr, weights=cd.y_train, minlength=bins * bins)
+    cnt = np.bincount(c_tr, minlength=bins * bins)
+    mean = np.where(cnt > 0, sums / np.maximum(cnt, 1), float(np.mean(cd.y_train)))
+    err = mean[cell(cd.X_test)] - cd.y_test
+    return float(np.mean(err * err))
+
+
+@dataclass
+class TrainLog:
+    """What a trainer did: epochs run, wall time [s], why it stopped, loss history (normalised MSE)."""
+
+    epochs: int = 0
+    seconds: float = 0.0
+    stop_reason: str = ""
+    history_train: list[float] = field(default_factory=list)
+    history_val: list[float] = field(default_factory=list)
+    extra: dict[str, float | str] = field(default_factory=dict)
+
+
+class ValidationStop:
+    """MATLAB-style early stopping: count epochs whose validation error does not improve on the best
+    so far; stop at ``max_fail`` consecutive ones; the best-validation parameters are kept."""
+
+    def __init__(self, max_fail: int = 6) -> None:
+        self.max_fail = max_fail
+        self.best = float("inf")
+        self.fails = 0
+        self.best_epoch = 0
+
+    def step(self, val: float, epoch: int) -> tuple[bool, bool]:
+        """→ (improved, stop)."""
+        if val < self.best:
+            self.best, self.fails, self.best_epoch = val, 0, epoch
+            return True, False
+        self.fails += 1
+        return False, self.fails >= self.max_fail
+
+
+class Progress:
+    """A one-line progress display on stderr (tqdm is not required)."""
+
+    def __init__(self, label: str, total: int, enabled: bool = True, every: float = 1.0) -> None:
+        self.label, self.total, self.enabled, self.every = label, total, enabled, every
+        self.t0 = time.perf_counter()
+        self.last = 0.0
+
+    def update(self, n: int, info: str = "", force: bool = False) -> None:
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if not force and now - self.last < self.every and n < self.total:
+            return
+        self.last = now
+        pct = 100.0 * n / max(self.total, 1)
+        sys.stderr.write(f"\r{self.label}: {n}/{self.total} ({pct:5.1f}%) {now - self.t0:6.1f}s {info}   ")
+        sys.stderr.flush()
+
+    def close(self, info: str = "") -> None:
+        if self.enabled:
+            self.update(self.total if not info else self.total, info, force=True)
+            sys.stderr.write("\n")
+            sys.stderr.flush()

@@ -1,0 +1,139 @@
+"""Scenarios of ``quadlink compare``: the vehicle and environment each controller is flown against.
+
+Every scenario flies the thesis trajectory (``quadlink.reference`` "thesis": take-off to 2 m, yaw
+pulse 5-15 s, climbing 2 m circle from 20 s; 100 s) with the nominal model of Table 4.1 in the
+controller; only the *vehicle* (``sim_vehicle``: true parameters, disturbances, telemetry noise)
+changes.  Names are stable (they are file names in ``--out`` and keys of the CSV).
+
+A scenario is *stochastic* when a seed changes what the vehicle does (lumped-disturbance profile,
+turbulence, gusts, telemetry noise); a deterministic one is flown once whatever ``--seeds`` is,
+since every seed would give the identical run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from sim_vehicle.params import SimConfig, VehicleParams
+
+#: Lumped-disturbance scale of ``beyond-bound``: Δ_x, Δ_y reach about 3 m/s², above the fixed SMC
+#: gain k_x = k_y = 2 m/s² of Table 4.2 and of the digital preset; compare measures and prints the
+#: ratio max|Δ_i| / k_i of each run, so the claim is checked on the flown data.
+BEYOND_BOUND_SCALE = 4.0
+#: Direction the mean wind blows from in the wind scenarios [deg from north] (acts on x and y).
+WIND_FROM_DEG = 45.0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One test condition.
+
+    name: stable identifier; title: one-line description; vehicle: overrides of
+    :class:`~sim_vehicle.params.VehicleParams` (true parameters); sim: overrides of
+    :class:`~sim_vehicle.params.SimConfig` (disturbance, wind); sensor_noise: telemetry-noise
+    scale (``sim_vehicle.sensors``, 0 = exact); stochastic: seeds change the run; main: figures
+    are drawn for it.
+    """
+
+    name: str
+    title: str
+    vehicle: dict[str, Any] = field(default_factory=dict)
+    sim: dict[str, Any] = field(default_factory=dict)
+    sensor_noise: float = 0.0
+    stochastic: bool = False
+    main: bool = False
+
+    def vehicle_params(self) -> VehicleParams:
+        """True vehicle parameters (Table 4.1 with this scenario's overrides; Ω_max follows the mass)."""
+        return VehicleParams(**self.vehicle)
+
+    def sim_config(self, seed: int) -> SimConfig:
+        """Simulation settings for ``seed`` (physics dt 1e-4 s, RK4)."""
+        return SimConfig(seed=int(seed), **self.sim)
+
+    def seeds(self, n: int) -> list[int]:
+        """The seeds flown for ``--seeds n`` (just [0] when deterministic)."""
+        return list(range(n)) if self.stochastic else [0]
+
+
+def _wind(speed: float) -> Scenario:
+    return Scenario(
+        f"wind-{speed:g}",
+        f"mean wind {speed:g} m/s from {WIND_FROM_DEG:g}°, moderate Dryden turbulence, 1-cosine gusts",
+        sim={"wind_speed": speed, "wind_dir_deg": WIND_FROM_DEG, "turbulence": "moderate", "gusts": True},
+        stochastic=True,
+    )
+
+
+_ALL: tuple[Scenario, ...] = (
+    Scenario("nominal", "no disturbance, exact telemetry, true vehicle = nominal model", main=True),
+    Scenario(
+        "lumped",
+        "thesis-style lumped matched disturbance on all six channels (scale 1)",
+        sim={"disturbance": "thesis"},
+        stochastic=True,
+        main=True,
+    ),
+    _wind(2.0),
+    _wind(5.0),
+    _wind(8.0),
+    Scenario("mass+30", "true mass = 1.3 × nominal (controller keeps the nominal model)", {"mass_scale": 1.3}),
+    Scenario("inertia+20", "true inertia = 1.2 × nominal", {"inertia_scale": 1.2}),
+    Scenario("inertia-20", "true inertia = 0.8 × nominal", {"inertia_scale": 0.8}),
+    Scenario("noise", "telemetry noise, scale 1 (sim_vehicle.sensors.NOISE_STD)", sensor_noise=1.0, stochastic=True),
+    Scenario(
+        "beyond-bound",
+        f"lumped disturbance × {BEYOND_BOUND_SCALE:g}: |Δ_x|, |Δ_y| exceed SMC's fixed k_x = k_y",
+        sim={"disturbance": "thesis", "disturbance_scale": BEYOND_BOUND_SCALE},
+        stochastic=True,
+        main=True,
+    ),
+)
+
+SCENARIOS: dict[str, Scenario] = {s.name: s for s in _ALL}
+SCENARIO_NAMES: tuple[str, ...] = tuple(SCENARIOS)
+#: Scenarios of ``--quick``.
+QUICK_SCENARIOS: tuple[str, ...] = ("nominal", "lumped", "beyond-bound")
+
+
+def get_scenarios(names: list[str] | tuple[str, ...]) -> list[Scenario]:
+    """Scenarios by name, in the given order; an unknown name → ValueError listing the valid ones."""
+    bad = [n for n in names if n not in SCENARIOS]
+    if bad:
+        raise ValueError(f"unknown scenario(s) {', '.join(bad)}; valid: {', '.join(SCENARIO_NAMES)}")
+    return [SCENARIOS[n] for n in names]
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            raise ValueError(f"cannot write non-finite {v!r} to a vehicle file")
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    raise TypeError(f"cannot write {type(v).__name__} to a vehicle file")
+
+
+def write_vehicle_file(scenario: Scenario, seed: int, path: str | Path) -> Path:
+    """The scenario as a ``sim-vehicle --vehicle FILE`` TOML (every field, so the MAVLink vehicle
+    is exactly the in-process one; Ω_max written as computed here).  Telemetry noise goes to
+    ``[sim] sensor_noise`` (the vehicle adds it to what it sends)."""
+    vp = dataclasses.asdict(scenario.vehicle_params())
+    sc = dataclasses.asdict(scenario.sim_config(seed))
+    sc.pop("extra", None)
+    sc["sensor_noise"] = float(scenario.sensor_noise)
+    lines = ["# written by gains.scenarios.write_vehicle_file", "[vehicle]"]
+    lines += [f"{k} = {_toml_value(v)}" for k, v in vp.items()]
+    lines += ["", "[sim]"]
+    lines += [f"{k} = {_toml_value(v)}" for k, v in sc.items()]
+    p = Path(path)
+    p.write_text("\n".join(lines) + "\n")
+    return p

@@ -1,0 +1,30 @@
+"""Chapter 4's sliding-mode cascade (pure control laws, no I/O) and its pluggable modulation gains."""
+
+from quadlink.control.cascade import CascadeController, Controller, ControlOutput, input_limits
+from quadlink.control.factory import controller_names, make_controller, register_controller
+from quadlink.control.modulation_gain import (
+    FixedGain,
+    ModulationGain,
+    ThesisAdaptiveGain,
+    TrackingAdaptiveGain,
+)
+from quadlink.control.params import CHANNELS, PRESET_NAMES, get_preset
+from quadlink.reference import RefSample
+
+__all__ = [
+    "CHANNELS",
+    "PRESET_NAMES",
+    "CascadeController",
+    "ControlOutput",
+    "Controller",
+    "FixedGain",
+    "ModulationGain",
+    "RefSample",
+    "ThesisAdaptiveGain",
+    "TrackingAdaptiveGain",
+    "controller_names",
+    "get_preset",
+    "input_limits",
+    "make_controller",
+    "register_controller",
+]

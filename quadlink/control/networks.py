@@ -1,0 +1,482 @@
+"""Neural-network modulation gains for the flight path (thesis chapter 5), numpy only.
+
+Each channel (x, y, z, φ, θ, ψ; ``params.CHANNELS``) has one small network that maps the channel's
+tracking error and its derivative (e [m or rad], ė [m/s or rad/s]) to the modulation gain k of the
+sliding-mode law (Eq. 4.78): the networks replace the adaptive law Eq. 4.71/4.79 they were
+trained on (``gains/``, torch, offline).  Here they are only *evaluated*, with numpy, from the
+weights shipped in ``gains/weights/{bp,lm,rbf}.npz`` (loaded with ``allow_pickle=False``).
+
+What the evaluators guarantee, for any input (including NaN/inf):
+
+* Inputs are clipped to the training range [in_lo, in_hi] (per input; the 0.5/99.5 percentiles
+  of the training inputs, stored with the weights) before normalisation to [-1, 1].  Outside the
+  region the network was fitted on it therefore returns the value at the nearest edge of that
+  region instead of an extrapolation.
+* A non-finite e or ė returns ``k_max`` (the most robust gain the network knows).
+* The output is de-normalised and clamped to [k_min, k_max]: k_min is the channel's η of the
+  adaptive law (Eq. 4.79: k = |u_l| k̄ + η ≥ η, and section 4.3 needs η above the disturbance
+  bound Δ(0)); k_max is the largest k in the training data.  So 0 < k_min ≤ k ≤ k_max always.
+
+Classes
+-------
+MLP, RBF
+    Plain feed-forward evaluators (batch or single input, normalised units).
+NetworkGain
+    A :class:`ModulationGain` (``reset()``, ``update(t, dt, e, edot, s, u_l) -> k``) wrapping
+    one channel's offline-trained network.
+OnlineRBFGain
+    The online-adaptive RBF gain: k = η + ŵᵀφ(e, ė) with the Lyapunov-based update
+    ŵ̇ = Γ(φ|s| − σ(ŵ − ŵ₀)), projected onto 0 ≤ ŵ ≤ w_max (docs/gains.md gives the argument).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from quadlink.control.params import CHANNELS
+
+METHODS: tuple[str, ...] = ("bp", "lm", "rbf")
+FORMAT_VERSION = 1
+
+
+class WeightsError(ValueError):
+    """A missing, malformed or inconsistent weights file.  The message is one user-facing line."""
+
+
+def default_weights_dir() -> Path:
+    """Directory of the shipped weights: ``$QUADLINK_WEIGHTS_DIR`` or ``gains/weights`` next to
+    the ``quadlink`` package (a file path, not an import: the flight side never imports ``gains``)."""
+    env = os.environ.get("QUADLINK_WEIGHTS_DIR")
+    if env:
+        return Path(env)
+    return Path(__file__).resolve().parents[2] / "gains" / "weights"
+
+
+# ----------------------------------------------------------------------------------------------
+# normalisation
+
+
+@dataclass(frozen=True)
+class Normalisation:
+    """Input/output scaling that travels with the weights (MATLAB ``mapminmax``-style to [-1, 1]).
+
+    in_lo, in_hi: (2,) training range of (e, ė) in channel units; inputs are clipped to it.
+    out_lo, out_hi: range of k in the training targets used for the output scaling.
+    k_min, k_max: clamp of the returned gain (k_min = η of the channel, Eq. 4.79).
+    """
+
+    in_lo: np.ndarray
+    in_hi: np.ndarray
+    out_lo: float
+    out_hi: float
+    k_min: float
+    k_max: float
+
+    def __post_init__(self) -> None:
+        lo = np.asarray(self.in_lo, dtype=float).reshape(2)
+        hi = np.asarray(self.in_hi, dtype=float).reshape(2)
+        object.__setattr__(self, "in_lo", lo)
+        object.__setattr__(self, "in_hi", hi)
+        object.__setattr__(self, "_lo", (float(lo[0]), float(lo[1])))
+        object.__setattr__(self, "_hi", (float(hi[0]), float(hi[1])))
+        vals = [*lo, *hi, self.out_lo, self.out_hi, self.k_min, self.k_max]
+        if not all(math.isfinite(v) for v in vals):
+            raise WeightsError("normalisation contains non-finite values")
+        if np.any(hi <= lo) or not self.out_hi > self.out_lo:
+            raise WeightsError("normalisation range is empty (hi <= lo)")
+        if not 0.0 < self.k_min <= self.k_max:
+            raise WeightsError(f"need 0 < k_min <= k_max, got {self.k_min}, {self.k_max}")
+
+    def inputs(self, x: np.ndarray) -> np.ndarray:
+        """(…, 2) raw (e, ė) → clipped, normalised to [-1, 1].  NaN stays NaN."""
+        x = np.clip(np.asarray(x, dtype=float), self.in_lo, self.in_hi)
+        return 2.0 * (x - self.in_lo) / (self.in_hi - self.in_lo) - 1.0
+
+    def outputs(self, y: np.ndarray) -> np.ndarray:
+        """Normalised network output → k [channel units], clamped to [k_min, k_max]."""
+        k = self.out_lo + (np.asarray(y, dtype=float) + 1.0) * 0.5 * (self.out_hi - self.out_lo)
+        k = np.where(np.isfinite(k), k, self.k_max)
+        return np.clip(k, self.k_min, self.k_max)
+
+    def inputs_scalar(self, e: float, edot: float) -> tuple[float, float]:
+        """Finite (e, ė) → clipped, normalised (x0, x1) without numpy arrays (the per-step path)."""
+        lo0, lo1 = self._lo
+        hi0, hi1 = self._hi
+        x0 = min(max(e, lo0), hi0)
+        x1 = min(max(edot, lo1), hi1)
+        return 2.0 * (x0 - lo0) / (hi0 - lo0) - 1.0, 2.0 * (x1 - lo1) / (hi1 - lo1) - 1.0
+
+    def output_scalar(self, y: float) -> float:
+        """Normalised output → k clamped to [k_min, k_max]; non-finite → k_max."""
+        k = self.out_lo + (y + 1.0) * 0.5 * (self.out_hi - self.out_lo)
+        if not math.isfinite(k):
+            return self.k_max
+        return min(max(k, self.k_min), self.k_max)
+
+    def targets(self, k: np.ndarray) -> np.ndarray:
+        """k → normalised training target (inverse of :meth:`outputs` without the clamp)."""
+        return 2.0 * (np.asarray(k, dtype=float) - self.out_lo) / (self.out_hi - self.out_lo) - 1.0
+
+
+# ----------------------------------------------------------------------------------------------
+# evaluators (normalised units)
+
+
+@dataclass(frozen=True)
+class MLP:
+    """Feed-forward network: tanh hidden layers, linear output (MATLAB tansig/purelin).
+
+    weights[i]: (n_out, n_in), biases[i]: (n_out,).  Shapes 2-16-16-1 (BP) or 2-16-1 (LM).
+    """
+
+    weights: tuple[np.ndarray, ...]
+    biases: tuple[np.ndarray, ...]
+
+    def __post_init__(self) -> None:
+        W0 = np.asarray(self.weights[0], dtype=float)
+        # column views for the single-sample path (one fused multiply-add per input)
+        object.__setattr__(self, "_w0a", W0[:, 0].copy())
+        object.__setattr__(self, "_w0b", W0[:, 1].copy())
+
+    def __call__(self, xn: np.ndarray) -> np.ndarray:
+        """xn (N, 2) or (2,) normalised inputs → (N,) or scalar normalised output."""
+        h = np.asarray(xn, dtype=float)
+        last = len(self.weights) - 1
+        for i, (W, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            h = h @ W.T + b
+            if i < last:
+                h = np.tanh(h)
+        return h[..., 0]
+
+    def scalar(self, x0: float, x1: float) -> float:
+        """Same as ``__call__`` for one normalised input (x0, x1), with fewer numpy calls."""
+        n = len(self.weights)
+        h = self._w0a * x0 + self._w0b * x1 + self.biases[0]
+        if n == 1:
+            return float(h[0])
+        h = np.tanh(h)
+        for i in range(1, n - 1):
+            h = np.tanh(self.weights[i] @ h + self.biases[i])
+        return float(self.weights[-1][0] @ h) + float(self.biases[-1][0])
+
+
+@dataclass(frozen=True)
+class RBF:
+    """Gaussian RBF network: y = Σ_j w_j exp(−|x − c_j|² / (2 width²)) + bias.
+
+    centres (M, 2) and width in normalised input units; weights (M,).
+    """
+
+    centres: np.ndarray
+    width: float
+    weights: np.ndarray
+    bias: float
+
+    def features(self, xn: np.ndarray) -> np.ndarray:
+        """xn (N, 2) or (2,) → φ (N, M) or (M,), each in (0, 1]."""
+        xn = np.asarray(xn, dtype=float)
+        d2 = np.sum((xn[..., None, :] - self.centres) ** 2, axis=-1)
+        return np.exp(-0.5 * d2 / (self.width * self.width))
+
+    def __post_init__(self) -> None:
+        c = np.asarray(self.centres, dtype=float)
+        object.__setattr__(self, "_c0", c[:, 0].copy())
+        object.__setattr__(self, "_c1", c[:, 1].copy())
+        object.__setattr__(self, "_inv2w2", -0.5 / (self.width * self.width))
+
+    def __call__(self, xn: np.ndarray) -> np.ndarray:
+        return self.features(xn) @ self.weights + self.bias
+
+    def features_scalar(self, x0: float, x1: float) -> np.ndarray:
+        """φ (M,) for one normalised input (x0, x1)."""
+        d0 = self._c0 - x0
+        d1 = self._c1 - x1
+        return np.exp((d0 * d0 + d1 * d1) * self._inv2w2)
+
+    def scalar(self, x0: float, x1: float) -> float:
+        """Same as ``__call__`` for one normalised input."""
+        return float(self.features_scalar(x0, x1) @ self.weights) + self.bias
+
+
+# ----------------------------------------------------------------------------------------------
+# modulation gains
+
+
+class NetworkGain:
+    """Modulation gain k(e, ė) of one channel from an offline-trained network (ABPSMC/ALMSMC/ARBFSMC).
+
+    Stateless between steps; ``update`` ignores t, dt, s and u_l (the network's inputs are e, ė).
+    """
+
+    def __init__(self, net: MLP | RBF, norm: Normalisation, channel: str = "", method: str = "") -> None:
+        self.net = net
+        self.norm = norm
+        self.channel = channel
+        self.method = method
+
+    def reset(self) -> None:
+        """Nothing to reset (the offline networks have no state)."""
+
+    def evaluate(self, e: np.ndarray, edot: np.ndarray) -> np.ndarray:
+        """Vectorised k for arrays of e, ė (same shape) → array of k, each in [k_min, k_max]."""
+        e = np.asarray(e, dtype=float)
+        edot = np.asarray(edot, dtype=float)
+        x = np.stack([e, edot], axis=-1)
+        bad = ~np.all(np.isfinite(x), axis=-1)
+        x = np.where(np.isfinite(x), x, 0.0)
+        k = self.norm.outputs(self.net(self.norm.inputs(x)))
+        return np.where(bad, self.norm.k_max, k)
+
+    def evaluate_x(self, X: np.ndarray) -> np.ndarray:
+        """k for an (N, 2) array of (e, ė) rows."""
+        X = np.asarray(X, dtype=float)
+        return self.evaluate(X[:, 0], X[:, 1])
+
+    def update(self, t: float, dt: float, e: float, edot: float, s: float, u_l: float) -> float:
+        """k for this step [channel units of the control law]; always finite, k_min ≤ k ≤ k_max."""
+        if not (math.isfinite(e) and math.isfinite(edot)):
+            return self.norm.k_max
+        return self.norm.output_scalar(self.net.scalar(*self.norm.inputs_scalar(e, edot)))
+
+
+@dataclass(frozen=True)
+class OnlineRBFParams:
+    """Online RBF adaptation (per channel).
+
+    gamma: adaptation gain Γ [k-units per (s-unit · s)]; sigma: leakage σ [1/s] towards the offline
+    weights ŵ₀ (σ-modification); w_max: projection bound on each weight [k-units]; eta: the floor
+    η of k (k = η + ŵᵀφ); k_max: ceiling of k (the adaptive law's k_max, which the preset's
+    discrete-time condition T·(μ + k_max/ε) < 1 was checked with).
+    """
+
+    gamma: float
+    sigma: float
+    w_max: float
+    eta: float
+    k_max: float
+
+    def __post_init__(self) -> None:
+        for name in ("gamma", "sigma", "w_max", "eta", "k_max"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise WeightsError(f"online RBF {name} must be finite and > 0, got {v!r}")
+        if self.k_max < self.eta:
+            raise WeightsError(f"online RBF needs k_max >= eta, got {self.k_max} < {self.eta}")
+
+
+class OnlineRBFGain:
+    """Online-adaptive RBF modulation gain of one channel (ARBFSMC-online).
+
+    k = min(η + ŵᵀφ(e, ė), k_max)                      (RBF estimate of the gain, cf. Eq. 4.79)
+    ŵ̇ = Γ (φ(e, ė) |s| − σ (ŵ − ŵ₀)),  ŵ ∈ [0, w_max]^M  (Lyapunov-based, σ-modification + projection)
+
+    discretised by forward Euler with the step's dt and then projected (clipped) onto the box.
+    ŵ₀ (the initial state and the leakage target) is the box-constrained least-squares fit of
+    η + ŵ₀ᵀφ to the offline RBF network's k over the training region (``gains.rbf.online_warm_start``,
+    stored with the weights).  Hence η ≤ k ≤ k_max always.  A non-finite e, ė, s or dt leaves ŵ unchanged and
+    returns k_max.
+    """
+
+    def __init__(
+        self, rbf: RBF, norm: Normalisation, params: OnlineRBFParams, w0: np.ndarray, channel: str = ""
+    ) -> None:
+        w0 = np.asarray(w0, dtype=float).reshape(-1)
+        if w0.shape != (len(rbf.centres),) or not np.all(np.isfinite(w0)):
+            raise WeightsError(f"online RBF {channel}: w0 must be {len(rbf.centres)} finite weights")
+        self.rbf = rbf
+        self.norm = norm
+        self.params = params
+        self.channel = channel
+        self.w0 = np.clip(w0, 0.0, params.w_max)
+        self.w = self.w0.copy()
+
+    def reset(self) -> None:
+        """Back to the offline weights ŵ₀."""
+        self.w = self.w0.copy()
+
+    def update(self, t: float, dt: float, e: float, edot: float, s: float, u_l: float) -> float:
+        """One adaptation step, then k [channel units]; always finite, η ≤ k ≤ k_max."""
+        p = self.params
+        if not all(math.isfinite(v) for v in (e, edot, s, dt)):
+            return p.k_max
+        phi = self.rbf.features_scalar(*self.norm.inputs_scalar(e, edot))
+        k = min(p.eta + float(self.w @ phi), p.k_max)
+        w = self.w + max(dt, 0.0) * p.gamma * (phi * abs(s) - p.sigma * (self.w - self.w0))
+        self.w = np.clip(w, 0.0, p.w_max)  # projection onto the box
+        return k
+
+
+# ----------------------------------------------------------------------------------------------
+# loading
+
+
+def _get(data: np.lib.npyio.NpzFile, key: str, path: Path) -> np.ndarray:
+    if key not in data.files:
+        raise WeightsError(f"{path}: missing array {key!r}")
+    arr = data[key]
+    if arr.dtype.kind in "fc" and not np.all(np.isfinite(arr)):
+        raise WeightsError(f"{path}: array {key!r} has non-finite values")
+    return arr
+
+
+def _scalar(data: np.lib.npyio.NpzFile, key: str, path: Path) -> float:
+    arr = _get(data, key, path)
+    if arr.size != 1:
+        raise WeightsError(f"{path}: array {key!r} must be a scalar")
+    return float(arr.reshape(()))
+
+
+def _channel(data: np.lib.npyio.NpzFile, ch: str, path: Path) -> tuple[MLP | RBF, Normalisation]:
+    p = f"{ch}__"
+    norm = Normalisation(
+        in_lo=_get(data, p + "in_lo", path),
+        in_hi=_get(data, p + "in_hi", path),
+        out_lo=_scalar(data, p + "out_lo", path),
+        out_hi=_scalar(data, p + "out_hi", path),
+        k_min=_scalar(data, p + "k_min", path),
+        k_max=_scalar(data, p + "k_max", path),
+    )
+    kind = str(_get(data, "kind", path).reshape(()))
+    if kind == "mlp":
+        n = int(_scalar(data, p + "n_layers", path))
+        Ws = tuple(_get(data, f"{p}W{i}", path).astype(float) for i in range(n))
+        bs = tuple(_get(data, f"{p}b{i}", path).astype(float) for i in range(n))
+        n_in = 2
+        for W, b in zip(Ws, bs, strict=True):
+            if W.ndim != 2 or W.shape[1] != n_in or b.shape != (W.shape[0],):
+                raise WeightsError(f"{path}: channel {ch}: inconsistent layer shapes")
+            n_in = W.shape[0]
+        if n_in != 1:
+            raise WeightsError(f"{path}: channel {ch}: network must have one output")
+        return MLP(Ws, bs), norm
+    if kind == "rbf":
+        c = _get(data, p + "centres", path).astype(float)
+        w = _get(data, p + "weights", path).astype(float)
+        width = _scalar(data, p + "width", path)
+        if c.ndim != 2 or c.shape[1] != 2 or w.shape != (c.shape[0],) or not width > 0:
+            raise WeightsError(f"{path}: channel {ch}: inconsistent RBF arrays")
+        return RBF(c, width, w, _scalar(data, p + "bias", path)), norm
+    raise WeightsError(f"{path}: unknown network kind {kind!r}")
+
+
+def load_networks(method: str, path: str | Path | None = None) -> dict[str, tuple[MLP | RBF, Normalisation]]:
+    """Read ``{method}.npz`` → {channel: (network, normalisation)} for the six channels.
+
+    Raises :class:`WeightsError` (one line) on a missing/malformed file.
+    """
+    if method not in METHODS:
+        raise WeightsError(f"unknown network method {method!r} (choose from {', '.join(METHODS)})")
+    path = Path(path) if path is not None else default_weights_dir() / f"{method}.npz"
+    if not path.is_file():
+        raise WeightsError(f"weights file not found: {path} (run `quadlink train --method {method}`)")
+    try:
+        data = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise WeightsError(f"cannot read weights file {path}: {exc}") from None
+    with data:
+        version = int(_scalar(data, "format_version", path))
+        if version != FORMAT_VERSION:
+            raise WeightsError(f"{path}: format_version {version}, expected {FORMAT_VERSION}")
+        return {ch: _channel(data, ch, path) for ch in CHANNELS}
+
+
+def load_gains(method: str, path: str | Path | None = None) -> list[NetworkGain]:
+    """The six offline network gains (order of ``CHANNELS``: x, y, z, φ, θ, ψ) of ``method``."""
+    nets = load_networks(method, path)
+    return [NetworkGain(net, norm, ch, method) for ch, (net, norm) in nets.items()]
+
+
+def _online_params(
+    data: np.lib.npyio.NpzFile,
+    ch: str,
+    norm: Normalisation,
+    path: Path,
+    gamma_scale: float,
+    sigma: float | None,
+) -> OnlineRBFParams:
+    return OnlineRBFParams(
+        gamma=_scalar(data, f"{ch}__online_gamma", path) * gamma_scale,
+        sigma=_scalar(data, f"{ch}__online_sigma", path) if sigma is None else sigma,
+        w_max=_scalar(data, f"{ch}__online_w_max", path),
+        eta=norm.k_min,
+        k_max=_scalar(data, f"{ch}__online_k_max", path),
+    )
+
+
+def load_online_rbf_gains(
+    path: str | Path | None = None, gamma_scale: float = 1.0, sigma: float | None = None
+) -> list[OnlineRBFGain]:
+    """The six online-adaptive RBF gains, warm-started from the shipped offline RBF weights.
+
+    Γ, σ, w_max, k_max, ŵ₀ per channel come from the file (``{ch}__online_gamma``, ``__online_sigma``,
+    ``__online_w_max``, ``__online_k_max``, ``__online_w0``; chosen at training time from the
+    adaptive law's rates, docs/gains.md); ``gamma_scale`` multiplies Γ, ``sigma`` overrides σ.
+    """
+    path = Path(path) if path is not None else default_weights_dir() / "rbf.npz"
+    nets = load_networks("rbf", path)
+    with np.load(path, allow_pickle=False) as data:
+        out = []
+        for ch, (rbf, norm) in nets.items():
+            if not isinstance(rbf, RBF):
+                raise WeightsError(f"{path}: channel {ch} is not an RBF network")
+            params = _online_params(data, ch, norm, path, gamma_scale, sigma)
+            out.append(OnlineRBFGain(rbf, norm, params, _get(data, f"{ch}__online_w0", path), ch))
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+# controllers "abpsmc", "almsmc", "arbfsmc", "arbfsmc-online" (factory plug-in)
+
+CONTROLLERS: dict[str, str] = {"abpsmc": "bp", "almsmc": "lm", "arbfsmc": "rbf", "arbfsmc-online": "rbf"}
+
+
+def _check_kw(name: str, kw: dict[str, object], allowed: tuple[str, ...]) -> None:
+    bad = sorted(set(kw) - set(allowed) - {"law"})  # "law" is ASMC's option; ignored here
+    if bad:
+        raise ValueError(
+            f"controller {name}: unknown option(s) {', '.join(bad)}; valid: {', '.join(allowed)}"
+        )
+
+
+def _offline_builder(ctrl: str) -> Callable[..., NetworkGain]:
+    method = CONTROLLERS[ctrl]
+
+    def build(i: int, channel: str, preset: object, model: object, weights: str | None = None, **kw: object):
+        """Channel ``channel``'s gain from ``{method}.npz`` (``weights`` = another file)."""
+        _check_kw(ctrl, kw, ("weights",))
+        net, norm = load_networks(method, weights)[channel]
+        return NetworkGain(net, norm, channel, method)
+
+    return build
+
+
+def _online_builder(
+    i: int,
+    channel: str,
+    preset: object,
+    model: object,
+    weights: str | None = None,
+    gamma_scale: float = 1.0,
+    sigma: float | None = None,
+    **kw: object,
+) -> OnlineRBFGain:
+    """Channel ``channel``'s online-adaptive RBF gain (warm start: ``rbf.npz`` or ``weights``)."""
+    _check_kw("arbfsmc-online", kw, ("weights", "gamma_scale", "sigma"))
+    return load_online_rbf_gains(weights, gamma_scale, sigma)[CHANNELS.index(channel)]
+
+
+def _register() -> None:
+    from quadlink.control.factory import register_controller
+
+    for ctrl in ("abpsmc", "almsmc", "arbfsmc"):
+        register_controller(ctrl, _offline_builder(ctrl), family="asmc")
+    register_controller("arbfsmc-online", _online_builder, family="asmc")
+
+
+_register()

@@ -1,0 +1,59 @@
+"""The per-channel sliding-mode law: equivalent control plus switching part (Eq. 4.9-4.11, 4.77-4.79).
+
+For a channel  ẍ = f + g·u + Δ  (Eq. 4.1, 4.17-4.22) tracking r with e = x − r and s = ė + βe:
+
+    u_l = (r̈ − β·ė − μ·s − f) / g          equivalent control (Eq. 4.10 / 4.77, rearranged)
+    u_n = −k·sat(s/ε) / g                  switching part (Eq. 4.11 / 4.78, sat instead of s/‖s‖)
+    u   = u_l + u_n                        (Eq. 4.9)
+
+which gives ṡ = −μ·s − k·sat(s/ε) + Δ.  k comes from the channel's :class:`ModulationGain`,
+asked *after* u_l is known (the adaptive laws use |u_l|, Eq. 4.71).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+from quadlink.control.modulation_gain import ModulationGain
+from quadlink.control.params import ChannelParams
+from quadlink.control.sliding_surface import sat, sliding_surface
+
+
+class ChannelOutput(NamedTuple):
+    """One channel's step: input u, its equivalent part u_l (input units), gain k, s, e, ė."""
+
+    u: float
+    u_l: float
+    k: float
+    s: float
+    e: float
+    edot: float
+
+
+class SlidingModeChannel:
+    """One SMC channel with a pluggable modulation gain.  Pure: no I/O, state only in the gain."""
+
+    __slots__ = ("beta", "mu", "eps", "gain")
+
+    def __init__(self, params: ChannelParams, gain: ModulationGain) -> None:
+        self.beta = params.beta
+        self.mu = params.mu
+        self.eps = params.eps
+        self.gain = gain
+
+    def reset(self) -> None:
+        self.gain.reset()
+
+    def update(
+        self, t: float, dt: float, e: float, edot: float, ref_acc: float, f: float, g: float
+    ) -> ChannelOutput:
+        """Step the channel.
+
+        e, edot: error and its rate; ref_acc: r̈; f, g: drift and input gain of ẍ = f + g·u
+        (g ≠ 0; the callers guard it).  Returns :class:`ChannelOutput`.
+        """
+        s = sliding_surface(e, edot, self.beta)
+        u_l = (ref_acc - self.beta * edot - self.mu * s - f) / g  # Eq. 4.10 / 4.77
+        k = self.gain.update(t, dt, e, edot, s, u_l)
+        u = u_l - k * sat(s / self.eps) / g  # Eq. 4.9 + 4.11 (sat, see docs/thesis.md)
+        return ChannelOutput(u, u_l, k, s, e, edot)

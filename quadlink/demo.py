@@ -1,0 +1,128 @@
+"""``quadlink demo``: start ``sim-vehicle --lockstep`` as a child process and fly it, in one command.
+
+The vehicle runs as its own process (``python -m sim_vehicle``, the same interpreter), talking to this
+one only over MAVLink on a free UDP port of 127.0.0.1 — the same path as ``quadlink fly`` against any
+vehicle.  It is always stopped at the end, also on Ctrl-C or an error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from quadlink.fly import (
+    EXIT_FLIGHT_ERROR,
+    FlightError,
+    FlyConfig,
+    FlyResult,
+    build_controller,
+    fly,
+    load_model,
+)
+
+#: The demo's controller.  ALMSMC (chapter 5, LM-trained network gains) when its weights ship with
+#: the package; otherwise :data:`FALLBACK_CONTROLLER` with a one-line notice.
+DEMO_CONTROLLER = "almsmc"
+FALLBACK_CONTROLLER = "asmc"
+#: Wall seconds to wait for the child's first heartbeat (includes its start-up and JIT warm-up).
+VEHICLE_START_TIMEOUT = 60.0
+
+
+def free_udp_port(host: str = "127.0.0.1") -> int:
+    """A UDP port that is free on ``host`` right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def vehicle_command(port: int, extra: list[str] | None = None) -> list[str]:
+    """The child command line: ``python -m sim_vehicle --lockstep --out udp:127.0.0.1:PORT [extra]``."""
+    return [
+        sys.executable,
+        "-m",
+        "sim_vehicle",
+        "--lockstep",
+        "--out",
+        f"udp:127.0.0.1:{port}",
+        *(extra or []),
+    ]
+
+
+def stop_process(proc: subprocess.Popen[Any], grace: float = 5.0) -> None:
+    """Terminate a child process (SIGTERM, then SIGKILL after ``grace`` seconds)."""
+    if proc.poll() is not None:
+        return
+    proc.terminate()
+    try:
+        proc.wait(grace)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(grace)
+
+
+def choose_controller(requested: str | None, preset: str, vehicle: str | None, out: Any) -> str:
+    """The requested controller, else :data:`DEMO_CONTROLLER` if it can be built, else the fallback."""
+    if requested is not None:
+        return requested
+    try:
+        build_controller(DEMO_CONTROLLER, load_model(vehicle), preset)
+        return DEMO_CONTROLLER
+    except FlightError as exc:
+        out.write(
+            f"note: {DEMO_CONTROLLER.upper()} unavailable ({exc}); flying {FALLBACK_CONTROLLER.upper()}\n"
+        )
+        return FALLBACK_CONTROLLER
+
+
+def demo(args: argparse.Namespace, out: Any = None) -> FlyResult:
+    """Run the demo for parsed ``quadlink demo`` arguments; returns the flight's result."""
+    out = out if out is not None else sys.stdout
+    log_dir = Path(args.log)
+    log_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        ctrl = choose_controller(args.ctrl, args.preset, args.vehicle, out)
+    except FlightError as exc:
+        return FlyResult(2, str(exc))
+    port = free_udp_port()
+    cmd = vehicle_command(port, list(args.vehicle_arg))
+    vehicle_log = log_dir / "vehicle.log"
+    if not args.quiet:
+        out.write(f"starting the vehicle: {' '.join(cmd[1:])}  (its output: {vehicle_log})\n")
+    with open(vehicle_log, "wb") as vlog:
+        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=vlog, stderr=subprocess.STDOUT)
+        try:
+            cfg = FlyConfig(
+                ctrl=ctrl,
+                traj=args.traj,
+                duration=args.duration,
+                rate=args.rate,
+                udp=port,
+                host="127.0.0.1",
+                output=args.output,
+                vehicle=args.vehicle,
+                preset=args.preset,
+                log_dir=str(log_dir),
+                lockstep=True,
+                timeout=VEHICLE_START_TIMEOUT,
+                allow_unstable=args.allow_unstable,
+                quiet=args.quiet,
+            )
+            t0 = time.perf_counter()
+            result = fly(cfg, out)
+            if proc.poll() is not None and result.exit_code != 0:
+                tail = vehicle_log.read_text(errors="replace").strip().splitlines()[-1:] or ["(no output)"]
+                result = FlyResult(
+                    EXIT_FLIGHT_ERROR,
+                    f"the vehicle process exited with code {proc.returncode}: {tail[0]}",
+                    record=result.record,
+                )
+            elif not args.quiet and result.exit_code == 0:
+                out.write(f"demo done in {time.perf_counter() - t0:.1f} s; outputs in {log_dir}/\n")
+            return result
+        finally:
+            stop_process(proc)

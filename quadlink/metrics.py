@@ -1,0 +1,134 @@
+"""Flight metrics (Table 6.1 and the effort/chattering comparison of issue 3), from a FlightRecord.
+
+Per axis x, y, z, yaw (error = actual − reference; yaw wrapped to [−π, π)):
+  IAE = ∫|e| dt,  ITAE = ∫ t·|e| dt,  RMSE = sqrt(mean e²).
+Per input U1..U4 (U1 taken about the hover thrust m·g, the others about 0):
+  ∫U² dt,  ∫|U| dt,  chattering index TV = Σ|U[n+1] − U[n]| (total variation).
+Integrals use the rectangle rule with each sample held until the next one (zero-order hold, as the
+command is), the last sample held for the median period.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from quadlink.record import FlightRecord
+
+AXES: tuple[str, ...] = ("x", "y", "z", "yaw")
+INPUTS: tuple[str, ...] = ("U1", "U2", "U3", "U4")
+
+
+@dataclass(frozen=True)
+class AxisMetrics:
+    iae: float
+    itae: float
+    rmse: float
+
+
+@dataclass(frozen=True)
+class InputMetrics:
+    energy: float  # ∫U² dt
+    effort: float  # ∫|U| dt
+    chattering: float  # Σ|ΔU|
+
+
+@dataclass(frozen=True)
+class FlightMetrics:
+    axes: dict[str, AxisMetrics]
+    inputs: dict[str, InputMetrics]
+    duration: float
+    saturated_fraction: float
+    held_steps: int
+
+
+def _hold_dt(t: np.ndarray) -> np.ndarray:
+    if t.size == 0:
+        return t
+    if t.size == 1:
+        return np.zeros(1)
+    d = np.diff(t)
+    return np.append(d, np.median(d))
+
+
+def tracking_errors(rec: FlightRecord) -> np.ndarray:
+    """(N, 4) errors x, y, z, yaw of the record (actual − reference)."""
+    st, ref = rec.state, rec.ref
+    e = np.empty((len(rec), 4))
+    e[:, 0] = st[:, 0] - ref[:, 0]
+    e[:, 1] = st[:, 2] - ref[:, 1]
+    e[:, 2] = st[:, 4] - ref[:, 2]
+    e[:, 3] = (st[:, 10] - ref[:, 9] + np.pi) % (2 * np.pi) - np.pi
+    return e
+
+
+def compute_metrics(
+    rec: FlightRecord, hover_thrust: float | None = None, t_from: float = 0.0
+) -> FlightMetrics:
+    """Metrics of ``rec`` over t ≥ ``t_from`` [s].  hover_thrust [N] defaults to rec.meta["hover_thrust"]
+    (else 1.1 kg × 9.81, Table 4.1)."""
+    if len(rec) == 0:
+        raise ValueError("flight record is empty")
+    hover = hover_thrust if hover_thrust is not None else float(rec.meta.get("hover_thrust", 1.1 * 9.81))
+    sel = rec.t >= t_from
+    t = rec.t[sel]
+    dt = _hold_dt(t)
+    e = tracking_errors(rec)[sel]
+    axes = {
+        name: AxisMetrics(
+            iae=float(np.sum(np.abs(e[:, i]) * dt)),
+            itae=float(np.sum((t - t[0]) * np.abs(e[:, i]) * dt)),
+            rmse=float(np.sqrt(np.mean(e[:, i] ** 2))),
+        )
+        for i, name in enumerate(AXES)
+    }
+    u = rec.u[sel].copy()
+    u[:, 0] -= hover
+    inputs = {
+        name: InputMetrics(
+            energy=float(np.sum(u[:, i] ** 2 * dt)),
+            effort=float(np.sum(np.abs(u[:, i]) * dt)),
+            chattering=float(np.sum(np.abs(np.diff(u[:, i])))),
+        )
+        for i, name in enumerate(INPUTS)
+    }
+    return FlightMetrics(
+        axes,
+        inputs,
+        float(t[-1] - t[0] + dt[-1]),
+        float(np.mean(rec.saturated[sel])),
+        int(np.sum(rec.held[sel])),
+    )
+
+
+def format_metrics(metrics: dict[str, FlightMetrics] | FlightMetrics, markdown: bool = False) -> str:
+    """A text (or Markdown) table; ``metrics`` may map run labels to their metrics."""
+    runs = metrics if isinstance(metrics, dict) else {"run": metrics}
+    head_a = ["run", "axis", "IAE", "ITAE", "RMSE"]
+    head_u = ["run", "input", "∫U²dt", "∫|U|dt", "chattering ΣΔU"]
+    rows_a = [
+        [lbl, ax, f"{m.iae:.4g}", f"{m.itae:.4g}", f"{m.rmse:.4g}"]
+        for lbl, fm in runs.items()
+        for ax, m in fm.axes.items()
+    ]
+    rows_u = [
+        [lbl, nm, f"{m.energy:.4g}", f"{m.effort:.4g}", f"{m.chattering:.4g}"]
+        for lbl, fm in runs.items()
+        for nm, m in fm.inputs.items()
+    ]
+    return _table(head_a, rows_a, markdown) + "\n\n" + _table(head_u, rows_u, markdown)
+
+
+def _table(head: list[str], rows: list[list[str]], markdown: bool) -> str:
+    if markdown:
+
+        def esc(c: str) -> str:
+            return c.replace("|", "\\|")
+
+        lines = ["| " + " | ".join(map(esc, head)) + " |", "|" + "---|" * len(head)]
+        lines += ["| " + " | ".join(map(esc, r)) + " |" for r in rows]
+        return "\n".join(lines)
+    w = [max(len(h), *(len(r[i]) for r in rows)) if rows else len(h) for i, h in enumerate(head)]
+    fmt = "  ".join(f"{{:<{x}}}" if i < 2 else f"{{:>{x}}}" for i, x in enumerate(w))
+    return "\n".join([fmt.format(*head)] + [fmt.format(*r) for r in rows])

@@ -1,0 +1,143 @@
+"""PNG plots of a flight record, laid out as the thesis's figures 4.4-4.12.
+
+* ``tracking.png``  x, y, z, ψ: reference (solid red) against the vehicle (dotted black), Fig. 4.4-4.7;
+* ``path3d.png``    the 3-D path, Fig. 4.8;
+* ``inputs.png``    U1 [N], U2, U3, U4 [N·m], Fig. 4.9-4.12;
+* ``gains.png``     each channel's modulation gain k_i(t) (the part the five controllers differ in).
+
+All in the model frame (NWU, z up, as the thesis plots).  matplotlib is optional (``pip install
+'.[plot]'``): :func:`matplotlib_available` tells whether these can be drawn; nothing else in
+``quadlink`` needs it.  Each function takes one record or a mapping label → record (overlaid).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+CHANNELS = ("x", "y", "z", "φ", "θ", "ψ")
+_STYLES = ("k:", "b--", "g-.", "m:", "c--", "y-.")
+
+
+def matplotlib_available() -> bool:
+    return importlib.util.find_spec("matplotlib") is not None
+
+
+def _pyplot() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _records(rec: Any) -> dict[str, Any]:
+    if isinstance(rec, Mapping):
+        return dict(rec)
+    return {str(rec.meta.get("controller", "vehicle")).upper(): rec}
+
+
+def _title(recs: dict[str, Any]) -> str:
+    first = next(iter(recs.values()))
+    traj = first.meta.get("traj", "")
+    return f"{', '.join(recs)}{' — ' + str(traj) if traj else ''}"
+
+
+def plot_tracking(rec: Any, path: str | Path) -> Path:
+    """x, y, z [m] and ψ [rad] against time: reference solid red, flights dotted (Fig. 4.4-4.7)."""
+    plt = _pyplot()
+    recs = _records(rec)
+    first = next(iter(recs.values()))
+    fig, axes = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
+    cols = [(0, 0, "x [m]"), (2, 1, "y [m]"), (4, 2, "z [m]"), (10, 9, "ψ [rad]")]
+    for ax, (si, ri, label) in zip(axes, cols, strict=True):
+        ax.plot(first.t, first.ref[:, ri], "r-", lw=1.5, label="desired")
+        for (name, r), style in zip(recs.items(), _STYLES, strict=False):
+            ax.plot(r.t, r.state[:, si], style, lw=1.2, label=name)
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(loc="best", fontsize=8)
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(f"Tracking — {_title(recs)}")
+    fig.tight_layout()
+    return _save(fig, plt, path)
+
+
+def plot_path3d(rec: Any, path: str | Path) -> Path:
+    """The 3-D path (x, y, z) [m], reference solid red (Fig. 4.8)."""
+    plt = _pyplot()
+    recs = _records(rec)
+    first = next(iter(recs.values()))
+    fig = plt.figure(figsize=(7, 6))
+    ax = fig.add_subplot(projection="3d")
+    ax.plot(first.ref[:, 0], first.ref[:, 1], first.ref[:, 2], "r-", lw=1.5, label="desired")
+    for (name, r), style in zip(recs.items(), _STYLES, strict=False):
+        ax.plot(r.state[:, 0], r.state[:, 2], r.state[:, 4], style, lw=1.0, label=name)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(f"3-D path — {_title(recs)}")
+    return _save(fig, plt, path)
+
+
+def plot_inputs(rec: Any, path: str | Path) -> Path:
+    """Control inputs U1 [N] and U2, U3, U4 [N·m] against time (Fig. 4.9-4.12)."""
+    plt = _pyplot()
+    recs = _records(rec)
+    fig, axes = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
+    labels = ("U1 [N]", "U2 [N·m]", "U3 [N·m]", "U4 [N·m]")
+    for i, (ax, label) in enumerate(zip(axes, labels, strict=True)):
+        for (name, r), style in zip(recs.items(), ("k-", "b-", "g-", "m-", "c-", "y-"), strict=False):
+            ax.plot(r.t, r.u[:, i], style, lw=0.8, label=name)
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(loc="best", fontsize=8)
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(f"Control inputs — {_title(recs)}")
+    fig.tight_layout()
+    return _save(fig, plt, path)
+
+
+def plot_gains(rec: Any, path: str | Path) -> Path:
+    """Modulation gain k_i(t) of each channel x, y, z, φ, θ, ψ."""
+    plt = _pyplot()
+    recs = _records(rec)
+    fig, axes = plt.subplots(3, 2, figsize=(10, 8), sharex=True)
+    for i, ax in enumerate(axes.T.ravel()):
+        for (name, r), style in zip(recs.items(), ("k-", "b-", "g-", "m-", "c-", "y-"), strict=False):
+            ax.plot(r.t, r.gains[:, i], style, lw=0.8, label=name)
+        ax.set_ylabel(f"k_{CHANNELS[i]}")
+        ax.grid(True, alpha=0.3)
+    axes[0, 0].legend(loc="best", fontsize=8)
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]")
+    fig.suptitle(f"Modulation gains — {_title(recs)}")
+    fig.tight_layout()
+    return _save(fig, plt, path)
+
+
+def _save(fig: Any, plt: Any, path: str | Path) -> Path:
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    return p
+
+
+def plot_flight(rec: Any, log_dir: str | Path) -> list[Path]:
+    """All four figures of one flight into ``log_dir``; returns the files written."""
+    d = Path(log_dir)
+    if len(np.asarray(rec.t)) < 2:
+        return []
+    return [
+        plot_tracking(rec, d / "tracking.png"),
+        plot_path3d(rec, d / "path3d.png"),
+        plot_inputs(rec, d / "inputs.png"),
+        plot_gains(rec, d / "gains.png"),
+    ]

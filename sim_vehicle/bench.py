@@ -1,0 +1,175 @@
+"""Physics speed benchmark: compiled RK4 kernel vs the same code in the Python interpreter.
+
+``python -m sim_vehicle.bench [--seconds S] [--json FILE]`` flies the same hover hold (a small PD
+loop, so the vehicle stays airborne — a crashed vehicle resting on the ground would be cheaper to
+simulate) on :class:`~sim_vehicle.dynamics.Vehicle` (numba) and
+:class:`~sim_vehicle.dynamics.PythonVehicle` (``integrate.py_func``) in one run, with every
+disturbance on (lumped profile, mean wind, moderate Dryden turbulence, gusts) and one ``step()``
+call per 4 ms control period, timing only the ``step()`` calls, so the per-call Python overhead
+(validation, allocation, noise draws, dispatch) is included and the PD loop is not.  It prints
+physics steps per second of both (best of several repeats), their ratio, the real-time factor at
+dt = 1e-4 s (target ≥ 50), and the fraction of the flight spent airborne.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+
+import numpy as np
+
+from sim_vehicle.dynamics import PythonVehicle, Vehicle
+from sim_vehicle.params import SimConfig, VehicleParams
+
+#: Required real-time factor of the physics at dt = 1e-4 s (issue 2).
+TARGET_REALTIME_FACTOR = 50.0
+CONTROL_PERIOD = 0.004
+
+
+def _bench_config() -> SimConfig:
+    return SimConfig(
+        dt=1e-4,
+        seed=1,
+        disturbance="thesis",
+        wind_speed=4.0,
+        wind_dir_deg=45.0,
+        turbulence="moderate",
+        gusts=True,
+    )
+
+
+def _hold(s: np.ndarray, p: VehicleParams) -> np.ndarray:
+    """A PD position/attitude hold at 2 m (model frame), so the benchmark vehicle stays airborne.
+
+    Bench-only scaffolding (the real controllers live in ``quadlink``): small-angle cascade,
+    ẍ ≈ gθ, ÿ ≈ −gφ (Eq. 3.39 at ψ = 0), desired angles clipped to ±0.3 rad.
+    """
+    ix, iy, iz = p.true_inertia
+    theta_d = min(max((-0.5 * s[0] - 1.0 * s[1]) / p.g, -0.3), 0.3)
+    phi_d = min(max((0.5 * s[2] + 1.0 * s[3]) / p.g, -0.3), 0.3)
+    tilt = max(math.cos(s[6]) * math.cos(s[8]), 0.5)
+    return np.array(
+        [
+            p.true_mass * (p.g + 4.0 * (2.0 - s[4]) - 3.0 * s[5]) / tilt,
+            ix * (150.0 * (phi_d - s[6]) - 25.0 * s[7]),
+            iy * (150.0 * (theta_d - s[8]) - 25.0 * s[9]),
+            iz * (-40.0 * s[10] - 12.0 * s[11]),
+        ]
+    )
+
+
+def _fly(vehicle: Vehicle, sim_seconds: float) -> tuple[float, float]:
+    """Fly the hold for ``sim_seconds``; return (wall time spent inside ``Vehicle.step`` [s],
+    fraction of control periods the vehicle was airborne)."""
+    calls = max(1, int(round(sim_seconds / CONTROL_PERIOD)))
+    wall = 0.0
+    airborne = 0
+    for _ in range(calls):
+        u = _hold(vehicle.state, vehicle.params)
+        t0 = time.perf_counter()
+        vehicle.step(u, CONTROL_PERIOD)
+        wall += time.perf_counter() - t0
+        airborne += not vehicle.landed
+    return wall, airborne / calls
+
+
+def _best_rate(
+    vehicle: Vehicle, sim_seconds: float, repeats: int, dt: float
+) -> tuple[float, list[float], float]:
+    """Best physics steps/s over ``repeats`` consecutive flights of sim_seconds/repeats each;
+    also all rates and the airborne fraction over all of them."""
+    chunk = sim_seconds / repeats
+    steps = max(1, int(round(chunk / CONTROL_PERIOD))) * int(round(CONTROL_PERIOD / dt))  # as _fly
+    rates, airborne = [], []
+    for _ in range(repeats):
+        wall, up = _fly(vehicle, chunk)
+        rates.append(steps / wall)
+        airborne.append(up)
+    return max(rates), rates, float(np.mean(airborne))
+
+
+def bench_physics(seconds: float = 20.0, python_seconds: float | None = None) -> dict:
+    """Measure physics speed; ``seconds`` of simulated flight for the compiled path.
+
+    The compiled vehicle flies ``seconds`` in 5 repeats, the interpreted baseline
+    ``python_seconds`` (default seconds/40, at least 0.6 s) in 3 repeats of the same script;
+    each side's rate is its best repeat (the ``timeit`` convention: the machine's other load only
+    ever slows a repeat down), all repeats are in the result.  Returns steps per second of both,
+    their ratio, the real-time factor at the physics step and the JIT warm-up time.
+    """
+    py_seconds = max(0.6, seconds / 40.0) if python_seconds is None else python_seconds
+    for name, value in (("seconds", seconds), ("python seconds", py_seconds)):
+        if not math.isfinite(value) or value <= 0:
+            raise ValueError(f"{name} must be > 0, got {value!r}")
+    params, config = VehicleParams(), _bench_config()
+    t0 = time.perf_counter()
+    fast = Vehicle(params, config)
+    warmup = time.perf_counter() - t0
+    slow = PythonVehicle(params, config)
+    fast_rate, fast_all, fast_up = _best_rate(fast, seconds, 5, config.dt)
+    slow_rate, slow_all, _ = _best_rate(slow, py_seconds, 3, config.dt)
+    rtf = fast_rate * config.dt
+    return {
+        "dt": config.dt,
+        "control_period": CONTROL_PERIOD,
+        "disturbances": "thesis lumped + 4 m/s mean wind + moderate Dryden + gusts",
+        "compiled_sim_seconds": seconds,
+        "python_sim_seconds": py_seconds,
+        "compiled_steps_per_s": fast_rate,
+        "python_steps_per_s": slow_rate,
+        "compiled_repeats_steps_per_s": fast_all,
+        "python_repeats_steps_per_s": slow_all,
+        "speedup": fast_rate / slow_rate,
+        "us_per_step": 1e6 / fast_rate,
+        "realtime_factor": rtf,
+        "realtime_factor_worst_repeat": min(fast_all) * config.dt,
+        "target_realtime_factor": TARGET_REALTIME_FACTOR,
+        "meets_target": rtf >= TARGET_REALTIME_FACTOR,
+        "jit_warmup_s": warmup,
+        "airborne_fraction": fast_up,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m sim_vehicle.bench", description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=20.0, help="simulated seconds for the compiled path")
+    ap.add_argument(
+        "--python-seconds", type=float, default=None, help="simulated seconds for the interpreted path"
+    )
+    ap.add_argument("--json", metavar="FILE", help="also write the numbers to FILE as JSON")
+    args = ap.parse_args(argv)
+    try:
+        r = bench_physics(args.seconds, args.python_seconds)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(
+        f"physics dt = {r['dt']:g} s, {r['control_period'] * 1e3:g} ms per step() call; {r['disturbances']}"
+    )
+    print(f"compiled (numba) : {r['compiled_steps_per_s']:12,.0f} steps/s  ({r['us_per_step']:.2f} us/step)")
+    print(f"plain Python     : {r['python_steps_per_s']:12,.0f} steps/s")
+    print(f"ratio            : {r['speedup']:12.1f} x")
+    verdict = "meets" if r["meets_target"] else "MISSES"
+    target = r["target_realtime_factor"]
+    print(f"real-time factor : {r['realtime_factor']:12.1f} x  ({verdict} the >= {target:g} x target)")
+    print(
+        f"  (best of {len(r['compiled_repeats_steps_per_s'])} repeats; worst repeat "
+        f"{r['realtime_factor_worst_repeat']:.1f} x)"
+    )
+    print(f"airborne         : {100 * r['airborne_fraction']:12.1f} % of the compiled flight")
+    print(f"JIT warm-up (cached load or compile): {r['jit_warmup_s']:.2f} s")
+    if args.json:
+        try:
+            with open(args.json, "w") as fh:
+                json.dump(r, fh, indent=2)
+        except OSError as exc:
+            print(f"error: cannot write {args.json}: {exc.strerror}", file=sys.stderr)
+            return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,120 @@
+"""Validation and decoding of the two offboard setpoint messages into model-frame commands.
+
+SET_ACTUATOR_CONTROL_TARGET (group_mlx 0):
+    controls[0..2] roll, pitch, yaw torque in [−1, 1], FRD body axes; controls[3] thrust in [0, 1];
+    controls[4..7] ignored.  τ_FRD = controls[0..2] · (SIM_U2_MAX, SIM_U3_MAX, SIM_U4_MAX) [N·m],
+    U1 = controls[3] · SIM_U1_MAX [N]; the torque is then converted to the model (FLU) frame by
+    :mod:`sim_vehicle.frames`.
+SET_ATTITUDE_TARGET:
+    q = (w, x, y, z) rotating FRD body vectors into LOCAL_NED; body_roll/pitch/yaw_rate [rad/s] FRD;
+    thrust in [0, 1] (× SIM_U1_MAX); type_mask bits 1/2/4 ignore a body rate, 64 ignores the thrust
+    (the previous one is kept), 128 ignores the attitude (rate control); bit 32 (thrust_body) is
+    not supported and rejected.
+
+A rejected message returns a reason string (a counter key) and changes nothing.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim_vehicle import frames
+
+#: |‖q‖ − 1| above this → rejected; within it the quaternion is normalised.
+QUAT_NORM_TOL = 1e-3
+#: Largest accepted commanded body rate [rad/s].
+MAX_BODY_RATE = 30.0
+#: Tolerance on the [0, 1] / [−1, 1] ranges (float32 rounding of the sender).
+RANGE_TOL = 1e-6
+
+MASK_ROLL_RATE_IGNORE = 1
+MASK_PITCH_RATE_IGNORE = 2
+MASK_YAW_RATE_IGNORE = 4
+MASK_THRUST_BODY_SET = 32
+MASK_THROTTLE_IGNORE = 64
+MASK_ATTITUDE_IGNORE = 128
+
+
+@dataclass(frozen=True)
+class ActuatorSetpoint:
+    """Direct command: u = (U1 [N], U2, U3, U4 [N·m]) in the model frame."""
+
+    u: np.ndarray
+
+
+@dataclass(frozen=True)
+class AttitudeSetpoint:
+    """Attitude / rate command for the inner loop, model frame.
+
+    angles (φ, θ, ψ) [rad] (meaningless if not attitude_used); body_rates (p, q, r) FLU [rad/s];
+    rate_used per axis; thrust U1 [N] or None (keep the previous thrust).
+    """
+
+    angles: tuple[float, float, float]
+    attitude_used: bool
+    body_rates: tuple[float, float, float]
+    rate_used: tuple[bool, bool, bool]
+    thrust: float | None
+
+
+def _in_range(v: float, lo: float, hi: float) -> bool:
+    return lo - RANGE_TOL <= v <= hi + RANGE_TOL
+
+
+def decode_actuator_target(
+    controls: list[float], group: int, scales: tuple[float, ...]
+) -> ActuatorSetpoint | str:
+    """SET_ACTUATOR_CONTROL_TARGET → :class:`ActuatorSetpoint`, or the rejection reason."""
+    if group != 0:
+        return "unsupported_group"
+    c = [float(x) for x in controls[:4]]
+    if not all(math.isfinite(x) for x in c):
+        return "non_finite"
+    if not (all(_in_range(x, -1.0, 1.0) for x in c[:3]) and _in_range(c[3], 0.0, 1.0)):
+        return "out_of_range"
+    c = [min(max(x, -1.0), 1.0) for x in c[:3]] + [min(max(c[3], 0.0), 1.0)]
+    tau_frd = (c[0] * scales[1], c[1] * scales[2], c[2] * scales[3])
+    tau_m = frames.model_torques_from_frd(*tau_frd)
+    return ActuatorSetpoint(np.array([c[3] * scales[0], *tau_m], dtype=float))
+
+
+def decode_attitude_target(
+    q: list[float], rates: tuple[float, float, float], thrust: float, type_mask: int, u1_max: float
+) -> AttitudeSetpoint | str:
+    """SET_ATTITUDE_TARGET → :class:`AttitudeSetpoint`, or the rejection reason."""
+    if type_mask & MASK_THRUST_BODY_SET:
+        return "unsupported_type_mask"
+    att_used = not (type_mask & MASK_ATTITUDE_IGNORE)
+    rate_used = (
+        not (type_mask & MASK_ROLL_RATE_IGNORE),
+        not (type_mask & MASK_PITCH_RATE_IGNORE),
+        not (type_mask & MASK_YAW_RATE_IGNORE),
+    )
+    thrust_used = not (type_mask & MASK_THROTTLE_IGNORE)
+    angles = (0.0, 0.0, 0.0)
+    if att_used:
+        qv = [float(x) for x in q]
+        if not all(math.isfinite(x) for x in qv):
+            return "non_finite"
+        norm = math.sqrt(sum(x * x for x in qv))
+        if abs(norm - 1.0) > QUAT_NORM_TOL:
+            return "non_unit_quaternion"
+        qv = [x / norm for x in qv]
+        angles = frames.model_attitude_from_ned_quat(tuple(qv))
+    r = [float(x) if used else 0.0 for x, used in zip(rates, rate_used, strict=True)]
+    if not all(math.isfinite(x) for x in r):
+        return "non_finite"
+    if any(abs(x) > MAX_BODY_RATE for x in r):
+        return "out_of_range"
+    u1 = None
+    if thrust_used:
+        t = float(thrust)
+        if not math.isfinite(t):
+            return "non_finite"
+        if not _in_range(t, 0.0, 1.0):
+            return "out_of_range"
+        u1 = min(max(t, 0.0), 1.0) * u1_max
+    return AttitudeSetpoint(tuple(angles), att_used, frames.flu_from_frd(tuple(r)), rate_used, u1)

@@ -1,0 +1,181 @@
+"""`quadlink` command line: bad input gives one clear line and a non-zero exit, never a traceback."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+from test_fly_link import FakeVehicle, free_port
+
+from quadlink import cli
+from quadlink.fly import FlyConfig, fly
+
+
+def run_cli(capsys, *argv: str) -> tuple[int, str, str]:
+    try:
+        rc = cli.main(list(argv))
+    except SystemExit as exc:  # argparse usage errors
+        rc = int(exc.code)
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["fly", "--ctrl", "pid"], "invalid choice: 'pid'"),
+        (["fly", "--traj", "loop-the-loop"], "invalid choice: 'loop-the-loop'"),
+        (["fly", "--rate", "-5"], "must be a positive number"),
+        (["fly", "--udp", "70000"], "port must be in 1..65535"),
+        (["fly", "--duration", "nan"], "must be a positive number"),
+        (["fly", "--bogus"], "unrecognized arguments: --bogus"),
+    ],
+)
+def test_bad_flags_are_usage_errors(capsys, argv, needle):
+    rc, _, err = run_cli(capsys, *argv)
+    assert rc == 2 and needle in err and "Traceback" not in err
+
+
+def test_missing_vehicle_file(capsys, tmp_path):
+    rc, _, err = run_cli(capsys, "fly", "--vehicle", str(tmp_path / "nope.toml"), "--timeout", "0.2")
+    assert rc == 2 and "vehicle file not found" in err
+
+
+def test_bad_vehicle_file(capsys, tmp_path):
+    f = tmp_path / "v.toml"
+    f.write_text("[vehicle]\nmass = -1\n")
+    rc, _, err = run_cli(capsys, "fly", "--vehicle", str(f), "--timeout", "0.2")
+    assert rc == 2 and "mass must be positive" in err
+
+
+def test_rate_out_of_range(capsys):
+    rc, _, err = run_cli(capsys, "fly", "--rate", "5000", "--timeout", "0.2")
+    assert rc == 2 and "--rate must be in 10..1000 Hz" in err
+
+
+def test_port_in_use_is_one_line(capsys):
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+        rc, _, err = run_cli(capsys, "fly", "--udp", str(port), "--host", "127.0.0.1", "--timeout", "0.2")
+    assert rc == 1 and "cannot listen on udp" in err and "Traceback" not in err
+
+
+def test_no_heartbeat(capsys):
+    port = free_port()
+    rc, _, err = run_cli(
+        capsys, "fly", "--udp", str(port), "--host", "127.0.0.1", "--timeout", "0.3", "--quiet"
+    )
+    assert rc == 1 and f"no vehicle heartbeat on udp port {port} within 0.3 s" in err
+
+
+@pytest.mark.parametrize("tool", ["compare", "train", "bench"])
+def test_offline_tools_dispatch_or_say_not_available(capsys, monkeypatch, tool):
+    import importlib
+
+    real = importlib.import_module
+    calls = []
+
+    def fake_import(name, *a, **k):
+        if name == f"gains.{tool}":
+
+            class Mod:
+                @staticmethod
+                def main(argv):
+                    calls.append(argv)
+                    return 0
+
+            return Mod
+        return real(name, *a, **k)
+
+    monkeypatch.setattr(cli.importlib, "import_module", fake_import)
+    assert cli.main([tool, "--x", "1"]) == 0 and calls == [["--x", "1"]]
+
+    def missing(name, *a, **k):
+        if name == f"gains.{tool}":
+            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+        return real(name, *a, **k)
+
+    monkeypatch.setattr(cli.importlib, "import_module", missing)
+    rc, _, err = run_cli(capsys, tool)
+    assert rc == 2 and f"quadlink {tool}: not available" in err
+
+
+def _garbage_vehicle(port: int, stop: threading.Event, mode: str) -> None:
+    """A peer that sends heartbeats and then only garbage (or nothing) — never real telemetry."""
+    veh = FakeVehicle(port)
+    rng = np.random.default_rng(1)
+    try:
+        while not stop.is_set():
+            veh.send(veh.heartbeat())
+            if mode == "garbage":
+                for _ in range(20):
+                    veh.raw(rng.bytes(int(rng.integers(1, 200))))
+                    veh.raw(b"\xfd" + rng.bytes(40))
+            time.sleep(0.02)
+    finally:
+        veh.close()
+
+
+@pytest.mark.parametrize("mode", ["garbage", "silent"])
+def test_vehicle_that_sends_garbage_or_no_telemetry(tmp_path, mode):
+    port = free_port()
+    stop = threading.Event()
+    th = threading.Thread(target=_garbage_vehicle, args=(port, stop, mode), daemon=True)
+    th.start()
+    try:
+        res = fly(
+            FlyConfig(udp=port, host="127.0.0.1", timeout=2.0, quiet=True, output="attitude", lockstep=True),
+        )
+    finally:
+        stop.set()
+        th.join(2)
+    # It never gets as far as flying: the parameter handshake or the telemetry wait fails, one line.
+    assert res.exit_code == 1
+    assert "\n" not in res.message
+    assert any(k in res.message for k in ("vehicle lost", "did not confirm", "did not answer")), res.message
+    assert res.record is None or len(res.record) == 0
+    if mode == "garbage":
+        assert res.bad_datagrams > 0
+
+
+def test_real_autopilots_need_attitude_output(capsys):
+    rc, _, err = run_cli(capsys, "fly", "--autopilot", "px4", "--timeout", "0.2")
+    assert rc == 2 and "--autopilot px4 accepts --output attitude only" in err
+
+
+def test_status_line_in_place_on_a_tty_and_periodic_otherwise():
+    import io
+
+    from quadlink.fly import StatusLine
+
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    tty = Tty()
+    line = StatusLine(tty, quiet=False, wall_period=0.0)
+    for k in range(3):
+        line.update(k * 0.5, 0.01 * k, "OFFBOARD")
+    line.done()
+    text = tty.getvalue()
+    assert text.count("\r") == 3 and text.endswith("\n") and text.count("\n") == 1
+    assert "|e_pos| =   0.020 m   mode OFFBOARD" in text
+
+    plain = io.StringIO()
+    line = StatusLine(plain, quiet=False, every=5.0)
+    for k in range(1001):
+        line.update(k * 0.01, 0.0, "OFFBOARD")  # 10 s of vehicle time
+    assert plain.getvalue().count("\n") == 3 and "\r" not in plain.getvalue()  # t = 0, 5, 10
+
+    quiet = io.StringIO()
+    StatusLine(quiet, quiet=True).update(1.0, 0.0, "OFFBOARD")
+    assert quiet.getvalue() == ""
+
+
+def test_preset_unstable_at_the_rate_is_refused(capsys):
+    rc, _, err = run_cli(capsys, "fly", "--preset", "thesis", "--ctrl", "smc", "--timeout", "0.2")
+    assert rc == 2 and "unstable at 250 Hz" in err and "channel phi" in err

@@ -1,0 +1,153 @@
+"""Closed loop in-process (gains.inprocess + quadlink.loop): tracking bounds, adaptation, the
+discrete-time finding, determinism.  Physics step 1e-3 s (the point here is the law, not the
+thesis's 1e-4 s step); control at 250 Hz with the digital preset unless stated."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gains.inprocess import InProcessPort, simulate
+from quadlink.control import make_controller
+from quadlink.loop import Observation, run
+from quadlink.metrics import compute_metrics, tracking_errors
+from quadlink.reference import make_reference
+from sim_vehicle.dynamics import Vehicle
+from sim_vehicle.params import SimConfig, VehicleParams
+
+FAST = 1e-3
+
+# max |error| per axis x, y, z [m], yaw [rad] after the first 3 s (takeoff transient)
+BOUNDS = {
+    "none": (0.03, 0.03, 0.01, 0.02),
+    "thesis": (0.25, 0.25, 0.05, 0.1),
+}
+
+
+def _max_err(rec, t_from=3.0):
+    e = tracking_errors(rec)[rec.t >= t_from]
+    return np.abs(e).max(axis=0)
+
+
+@pytest.mark.parametrize("ctrl", ["smc", "asmc"])
+@pytest.mark.parametrize("dist", ["none", "thesis"])
+@pytest.mark.parametrize(("traj", "dur"), [("hover", 10.0), ("circle", 20.0), ("thesis", 30.0)])
+def test_tracking_bounds(ctrl, dist, traj, dur):
+    rec = simulate(ctrl, traj, sim_config=SimConfig(dt=FAST, disturbance=dist, seed=3), duration=dur)
+    err = _max_err(rec)
+    assert np.all(err <= BOUNDS[dist]), f"{ctrl}/{traj}/{dist}: max errors {err.round(4)} > {BOUNDS[dist]}"
+    assert not rec.held.any() and np.isfinite(rec.u).all()
+
+
+def test_adaptive_gain_rises_with_disturbance():
+    means = []
+    for scale in (0.25, 1.0, 3.0):
+        cfg = SimConfig(dt=FAST, disturbance="thesis", disturbance_scale=scale, seed=5)
+        rec = simulate("asmc", "hover", sim_config=cfg, duration=15.0)
+        means.append(rec.gains[rec.t > 5.0].mean(axis=0))
+    means = np.array(means)
+    # every channel's mean gain grows with the disturbance scale, by a visible amount
+    assert np.all(np.diff(means, axis=0) > 0), means
+    assert np.all(means[2] > 1.3 * means[0]), means
+
+
+def test_thesis_law_hardly_moves_in_flight():
+    # Eq. 4.71/4.79 with Table 4.3 in the digital cascade.  At a fifth of the thesis disturbance it
+    # still flies, and k stays within 1 % of η = 0.9 on every channel (the attitude channels within
+    # 1e-8).  At full scale |Δ_φ| > η and it diverges (docs/thesis.md, finding 2).
+    cfg = SimConfig(dt=FAST, disturbance="thesis", disturbance_scale=0.2, seed=5)
+    rec = simulate("asmc", "hover", sim_config=cfg, duration=15.0, controller_kw={"law": "thesis"})
+    k = rec.gains[rec.t > 5.0]
+    assert np.all(np.abs(k - 0.9) / 0.9 < 0.01)
+    assert np.all(np.abs(k[:, 3:] - 0.9) < 1e-6)
+    assert _max_err(rec)[:3].max() < 0.2
+
+
+def _attitude_chatter(rec):
+    s = rec.s[rec.t > 2.0, 3:5]
+    return np.mean(np.sign(s[1:]) != np.sign(s[:-1]))
+
+
+@pytest.mark.parametrize("ctrl", ["smc", "asmc"])
+def test_thesis_preset_unstable_at_250hz_digital_stable(ctrl):
+    # Tables 4.2/4.3 at T = 4 ms on the circle: SMC's attitude loop rings (T·k/ε ≈ 484: s flips
+    # sign every other step); ASMC's position loop (T·(μ1 + η/ε) ≈ 1.23, λ ≈ 308 s⁻¹ against an
+    # inner loop of β4 = 5.5 s⁻¹) loses the cascade's time-scale separation.  Both leave the path.
+    cfg = SimConfig(dt=FAST)
+    bad = simulate(ctrl, "circle", sim_config=cfg, duration=20.0, preset="thesis")
+    good = simulate(ctrl, "circle", sim_config=cfg, duration=20.0, preset="digital")
+    e_bad, e_good = _max_err(bad), _max_err(good)
+    assert e_bad[:2].max() > 2.0, e_bad
+    if ctrl == "smc":
+        assert _attitude_chatter(bad) > 0.3
+    assert e_good.max() < 0.03 and _attitude_chatter(good) < 0.05
+
+
+def test_deterministic():
+    cfg = SimConfig(dt=FAST, disturbance="thesis", seed=9)
+    a = simulate("asmc", "thesis", sim_config=cfg, duration=5.0)
+    b = simulate("asmc", "thesis", sim_config=cfg, duration=5.0)
+    assert np.array_equal(a.state, b.state) and np.array_equal(a.u, b.u) and np.array_equal(a.gains, b.gains)
+
+
+def test_heavier_vehicle_is_a_robustness_test():
+    # the controller keeps its Table 4.1 model; the true vehicle is 30 % heavier
+    vp = VehicleParams(mass_scale=1.3)
+    rec = simulate("asmc", "hover", vehicle_params=vp, sim_config=SimConfig(dt=FAST), duration=15.0)
+    assert abs(rec.state[-1, 4] - 2.0) < 0.05
+    assert rec.gains[-1, 2] > rec.gains[0, 2]  # z gain rose to fight the model error
+
+
+class _OffsetClockPort:
+    """A port whose vehicle clock starts at 1000 s (the loop must use flight time from it)."""
+
+    def __init__(self):
+        self.inner = InProcessPort(Vehicle(VehicleParams(), SimConfig(dt=FAST)), 0.004)
+        self.n = 0
+
+    def observe(self):
+        o = self.inner.observe()
+        return Observation(o.t + 1000.0, o.state)
+
+    def actuate(self, out):
+        self.n += 1
+        self.inner.actuate(out)
+
+
+def test_loop_uses_vehicle_time_and_stops():
+    port = _OffsetClockPort()
+    rec = run(make_controller("smc"), make_reference("hover"), port, duration=1.0)
+    assert rec.t[0] == 0.0 and rec.t[-1] == pytest.approx(0.996) and port.n == 250
+    assert rec.meta["t0"] == pytest.approx(1000.0)
+    stopped = run(
+        make_controller("smc"), make_reference("hover"), _OffsetClockPort(), 1.0, on_step=lambda *a: False
+    )
+    assert len(stopped) == 1
+
+
+def test_port_rejects_bad_period():
+    v = Vehicle(VehicleParams(), SimConfig(dt=FAST))
+    with pytest.raises(ValueError, match="multiple"):
+        InProcessPort(v, 0.0045)
+    with pytest.raises(ValueError, match="> 0"):
+        InProcessPort(v, 0.0)
+
+
+def test_asmc_less_effort_and_chattering_than_smc_with_noise():
+    # the claim of chapter 4, in the case where it holds (docs/thesis.md, "SMC against ASMC")
+    cfg = SimConfig(dt=FAST, disturbance="thesis", seed=2)
+    m = {}
+    for ctrl in ("smc", "asmc"):
+        rec = simulate(ctrl, "thesis", sim_config=cfg, duration=30.0, sensor_noise=1.0, seed=4)
+        m[ctrl] = compute_metrics(rec, t_from=3.0)
+    for u in ("U1", "U2", "U3"):
+        assert m["asmc"].inputs[u].effort < 0.8 * m["smc"].inputs[u].effort
+        assert m["asmc"].inputs[u].chattering < 0.8 * m["smc"].inputs[u].chattering
+    for ax in ("x", "y", "z"):  # comparable tracking: same order of magnitude
+        assert m["asmc"].axes[ax].rmse < 2.5 * m["smc"].axes[ax].rmse
+
+
+def test_thesis_physics_step_hover():
+    # the same law at the thesis's physics step 1e-4 s
+    rec = simulate("asmc", "hover", sim_config=SimConfig(dt=1e-4, disturbance="thesis"), duration=6.0)
+    assert np.all(_max_err(rec) <= BOUNDS["thesis"])

@@ -1,0 +1,330 @@
+"""Vehicle physics (sim_vehicle.dynamics): Eq. 3.39, ground, actuators, determinism."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sim_vehicle.dynamics import PSI, PSID, XD, YD, ZD, PythonVehicle, Vehicle, X, Y, Z
+from sim_vehicle.params import ConfigError, SimConfig, VehicleParams, load_vehicle_file
+
+P = VehicleParams()
+MG = P.mass * P.g
+WINDY = dict(disturbance="thesis", wind_speed=4.0, wind_dir_deg=30.0, turbulence="moderate", gusts=True)
+
+
+def airborne(params: VehicleParams = P, config: SimConfig | None = None, z: float = 10.0, **state) -> Vehicle:
+    """A vehicle placed at rest at altitude z (model frame), optional state overrides by index name."""
+    v = Vehicle(params, config or SimConfig())
+    s = np.zeros(12)
+    s[Z] = z
+    for idx, val in state.items():
+        s[int(idx[1:])] = val
+    v.state = s
+    return v
+
+
+def test_starts_at_rest_on_the_ground():
+    v = Vehicle(P, SimConfig())
+    assert v.t == 0.0 and v.landed
+    assert np.array_equal(v.state, np.zeros(12))
+    assert np.array_equal(v.rotor_speeds, np.zeros(4))
+    v.step(np.array([0.5 * MG, 0.0, 0.0, 0.0]), 1.0)
+    assert v.landed and v.state[Z] == 0.0 and v.t == pytest.approx(1.0)
+
+
+def test_thrust_above_weight_climbs_exactly_like_constant_acceleration():
+    v = Vehicle(P, SimConfig())
+    u1 = 1.3 * MG
+    v.step(np.array([u1, 0.0, 0.0, 0.0]), 2.0)
+    a = u1 / P.mass - P.g
+    assert not v.landed
+    assert v.state[Z] == pytest.approx(0.5 * a * 4.0, abs=1e-9)  # RK4 is exact for constant a
+    assert v.state[ZD] == pytest.approx(2.0 * a, abs=1e-9)
+    assert np.allclose(v.acceleration(), [0.0, 0.0, a], atol=1e-9)
+
+
+def test_hover_thrust_holds_an_airborne_vehicle_in_place():
+    v = airborne(z=5.0)
+    v.step(np.array([MG, 0.0, 0.0, 0.0]), 5.0)
+    assert not v.landed
+    assert np.allclose(v.state, [0, 0, 0, 0, 5.0, 0, 0, 0, 0, 0, 0, 0], atol=1e-9)
+
+
+def test_lift_off_then_hover_keeps_constant_climb_rate():
+    v = Vehicle(P, SimConfig())
+    v.step(np.array([1.2 * MG, 0, 0, 0]), 0.5)
+    vz = v.state[ZD]
+    v.step(np.array([MG, 0, 0, 0]), 1.0)
+    assert v.state[ZD] == pytest.approx(vz, abs=1e-9) and vz > 0.9
+
+
+def test_free_fall_stops_at_the_ground_and_reports_landed():
+    v = airborne(z=2.0, s1=0.5)
+    v.step(np.zeros(4), 0.3)
+    assert not v.landed and 0.0 < v.state[Z] < 2.0
+    assert v.state[ZD] == pytest.approx(-P.g * 0.3, abs=1e-9)
+    v.step(np.zeros(4), 1.0)  # touchdown at t = sqrt(2·2/g) ≈ 0.64 s
+    assert v.landed
+    assert v.state[Z] == 0.0 and v.state[ZD] == 0.0 and v.state[XD] == 0.0
+    x_touch = v.state[X]
+    v.step(np.zeros(4), 1.0)
+    assert v.state[X] == x_touch and v.state[Z] == 0.0
+
+
+def test_vehicle_never_goes_below_ground_and_lifts_off_again():
+    v = Vehicle(P, SimConfig())
+    for u1 in (0.0, 0.99 * MG, MG):
+        v.step(np.array([u1, 0.02, -0.02, 0.01]), 0.5)
+        assert v.landed and v.state[Z] == 0.0
+        assert np.array_equal(v.state, np.zeros(12))
+    v.step(np.array([1.01 * MG, 0, 0, 0]), 0.5)
+    assert not v.landed and v.state[Z] > 0.0
+
+
+def test_positive_torques_rotate_positively_and_tilt_moves_the_vehicle():
+    v = airborne()
+    v.step(np.array([MG, 1e-3, 0.0, 0.0]), 0.5)
+    assert v.state[6] > 0.0 and v.state[7] > 0.0
+    assert v.state[YD] < 0.0  # positive roll (right wing down) → towards east = −y in NWU
+    v = airborne()
+    v.step(np.array([MG, 0.0, 1e-3, 0.0]), 0.5)
+    assert v.state[8] > 0.0 and v.state[XD] > 0.0  # Eq. 3.39: ẍ = cφ sθ cψ U1/m
+    v = airborne()
+    v.step(np.array([MG, 0.0, 0.0, 1e-3]), 0.5)
+    assert v.state[PSI] > 0.0 and v.state[PSID] > 0.0
+
+
+def test_roll_acceleration_includes_the_gyroscopic_term_of_eq_3_39():
+    v = airborne(s9=1.0)  # θ̇ = 1 rad/s, ψ̇ = 0 → φ̈ = −(Ir/Ix) θ̇ Ω_r (Eq. 3.39)
+    u = np.array([MG, 0.0, 0.0, 0.05])  # yaw torque → unequal rotors → Ω_r ≠ 0
+    v.step(u, 0.0)
+    w = v.mixer.mix(u).rotor_speeds
+    omega_r = -w[0] + w[1] - w[2] + w[3]
+    assert omega_r > 10.0
+    dt = 1e-4
+    v.step(u, dt)
+    phidd = v.state[7] / dt
+    expected = -P.Ir / P.Ix * 1.0 * omega_r
+    assert phidd == pytest.approx(expected, rel=1e-3)
+
+
+def test_rotational_and_translational_energy_conserved_without_inputs():
+    # With Ω_r = 0 and no torque, Eq. 3.39's rotational part conserves Ix φ̇² + Iy θ̇² + Iz ψ̇²,
+    # and the ballistic part conserves ½v² + g z (per unit mass).
+    v = airborne(z=100.0, s1=3.0, s3=-2.0, s7=0.7, s9=-0.4, s11=1.1)
+    s0 = v.state.copy()
+
+    def energies(s):
+        rot = P.Ix * s[7] ** 2 + P.Iy * s[9] ** 2 + P.Iz * s[11] ** 2
+        tr = 0.5 * (s[1] ** 2 + s[3] ** 2 + s[5] ** 2) + P.g * s[4]
+        return rot, tr
+
+    v.step(np.zeros(4), 2.0)
+    assert v.state[Z] > 0.0
+    for e0, e1 in zip(energies(s0), energies(v.state), strict=True):
+        assert e1 == pytest.approx(e0, rel=1e-9)
+
+
+def test_compiled_and_interpreted_kernels_agree():
+    cfg = SimConfig(seed=5, **WINDY)
+    params = VehicleParams(motor_tau=0.02)
+    fast, slow = Vehicle(params, cfg), PythonVehicle(params, cfg)
+    for k in range(10):
+        u = np.array([1.2 * MG, 0.01 * math.sin(k), -0.01, 0.002])
+        fast.step(u, 0.004)
+        slow.step(u, 0.004)
+    assert fast.t == slow.t
+    assert np.allclose(fast.state, slow.state, rtol=0, atol=1e-12)
+    assert np.allclose(fast.rotor_speeds, slow.rotor_speeds, rtol=1e-12)
+    assert np.allclose(fast.disturbance_now(), slow.disturbance_now(), rtol=0, atol=1e-12)
+
+
+def test_same_seed_same_trajectory_and_reset_replays_it():
+    cfg = SimConfig(seed=11, **WINDY)
+    a, b = Vehicle(P, cfg), Vehicle(P, cfg)
+    script = [np.array([1.25 * MG, 0.003, -0.002, 0.001])] * 50
+    for u in script:
+        a.step(u, 0.004)
+        b.step(u, 0.004)
+    assert np.array_equal(a.state, b.state)
+    end = a.state.copy()
+    a.reset()
+    assert a.t == 0.0 and a.landed and np.array_equal(a.state, np.zeros(12))
+    for u in script:
+        a.step(u, 0.004)
+    assert np.array_equal(a.state, end)
+    c = Vehicle(P, SimConfig(seed=12, **WINDY))
+    for u in script:
+        c.step(u, 0.004)
+    assert not np.allclose(c.state, end)
+
+
+def test_duration_is_rounded_to_whole_steps():
+    v = Vehicle(P, SimConfig())
+    v.step(np.zeros(4), 0.00123)
+    assert v.t == pytest.approx(0.0012, abs=1e-15)
+    v.step(np.zeros(4), 0.0)
+    assert v.t == pytest.approx(0.0012, abs=1e-15)
+
+
+@pytest.mark.parametrize(
+    "u, duration",
+    [
+        ([np.nan, 0, 0, 0], 0.01),
+        ([1.0, 0, 0], 0.01),
+        ([np.inf, 0, 0, 0], 0.01),
+        ([1, 0, 0, 0], -1.0),
+        ([1, 0, 0, 0], math.nan),
+    ],
+)
+def test_bad_step_arguments_raise_value_error_and_leave_state(u, duration):
+    v = airborne()
+    before = v.state.copy()
+    with pytest.raises(ValueError):
+        v.step(np.array(u, dtype=float), duration)
+    assert np.array_equal(v.state, before)
+
+
+def test_rotor_limits_saturate_and_ideal_actuators_do_not():
+    big = np.array([5.0 * MG, 0.0, 0.0, 0.0])
+    v = Vehicle(P, SimConfig())
+    v.step(big, 0.01)
+    assert v.saturated
+    assert v.applied_u[0] == pytest.approx(4 * P.b * P.omega_max**2)
+    assert np.all(v.rotor_speeds <= P.omega_max + 1e-9)
+    ideal = Vehicle(VehicleParams(ideal_actuators=True), SimConfig())
+    ideal.step(big, 0.5)
+    assert np.array_equal(ideal.applied_u, big)
+    assert np.all(ideal.rotor_speeds > P.omega_max)
+    assert ideal.state[ZD] == pytest.approx((5.0 * P.g - P.g) * 0.5, abs=1e-9)
+
+
+def test_first_order_motor_lag():
+    tau = 0.05
+    v = Vehicle(VehicleParams(motor_tau=tau), SimConfig())
+    u = np.array([1.5 * MG, 0.0, 0.0, 0.0])
+    target = v.mixer.mix(u).rotor_speeds
+    v.step(u, tau)
+    assert np.allclose(v.rotor_speeds, target * (1 - math.exp(-1.0)), rtol=1e-9)
+    assert v.applied_u[0] == pytest.approx(P.b * np.sum(v.rotor_speeds**2))
+    assert v.landed  # thrust still below weight after one time constant (0.63² · 1.5 < 1)
+    v.step(u, 0.5)
+    assert not v.landed
+
+
+def test_true_mass_scale_is_the_plant_mass():
+    params = VehicleParams(mass_scale=1.2)
+    v = Vehicle(params, SimConfig())
+    v.step(np.array([1.1 * MG, 0, 0, 0]), 1.0)  # nominal +10 % < true weight
+    assert v.landed
+    v = airborne(params)
+    v.step(np.array([1.2 * MG, 0, 0, 0]), 2.0)
+    assert v.state[Z] == pytest.approx(10.0, abs=1e-9)
+
+
+def test_disturbance_now_and_wind_are_zero_without_disturbances():
+    v = airborne()
+    v.step(np.array([MG, 0, 0, 0]), 0.1)
+    assert np.array_equal(v.disturbance_now(), np.zeros(6))
+    assert np.array_equal(v.wind_now(), np.zeros(3))
+
+
+def test_mean_wind_pushes_the_vehicle_downwind_through_drag():
+    # wind FROM the east (90°) blows towards the west = +y in NWU
+    v = airborne(config=SimConfig(wind_speed=5.0, wind_dir_deg=90.0))
+    v.step(np.array([MG, 0, 0, 0]), 0.5)
+    assert v.state[YD] > 0.0 and abs(v.state[XD]) < 1e-9
+    assert v.disturbance_now()[1] > 0.0
+    v.step(np.array([MG, 0, 0, 0]), 60.0)  # terminal velocity = wind speed
+    assert v.state[YD] == pytest.approx(5.0, rel=1e-3)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        dict(mass=math.nan),
+        dict(mass=-1.0),
+        dict(Ix=0.0),
+        dict(motor_tau=-0.1),
+        dict(b=math.inf),
+        dict(mass="heavy"),
+        dict(ideal_actuators=1),
+    ],
+)
+def test_bad_vehicle_params_raise_config_error(kwargs):
+    with pytest.raises(ConfigError):
+        VehicleParams(**kwargs)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        dict(dt=0.0),
+        dict(dt=math.nan),
+        dict(dt=0.1),
+        dict(disturbance="storm"),
+        dict(turbulence="x"),
+        dict(wind_speed=-1.0),
+        dict(sensor_noise=math.inf),
+        dict(seed=-1),
+        dict(seed=1.5),
+        dict(gusts="yes"),
+    ],
+)
+def test_bad_sim_config_raises_config_error(kwargs):
+    with pytest.raises(ConfigError):
+        SimConfig(**kwargs)
+
+
+def test_vehicle_file_errors_are_config_errors(tmp_path):
+    with pytest.raises(ConfigError, match="not found"):
+        load_vehicle_file(tmp_path / "missing.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[vehicle]\nmass = -2.0\n")
+    with pytest.raises(ConfigError, match="mass"):
+        load_vehicle_file(bad)
+    good = tmp_path / "good.toml"
+    good.write_text("[vehicle]\nmass = 1.5\nmotor_tau = 0.02\n[sim]\ndisturbance = 'thesis'\n")
+    params, cfg = load_vehicle_file(good)
+    v = Vehicle(params, cfg)
+    v.step(np.array([1.6 * P.g, 0, 0, 0]), 0.5)
+    assert v.state[Z] > 0.0 and v.state[Y] != 0.0
+
+
+def test_physics_benchmark_reports_both_paths_and_writes_json(tmp_path, capsys):
+    from sim_vehicle.bench import bench_physics, main
+
+    r = bench_physics(0.1, python_seconds=0.05)
+    assert r["compiled_steps_per_s"] > 0 and r["python_steps_per_s"] > 0
+    assert r["speedup"] == pytest.approx(r["compiled_steps_per_s"] / r["python_steps_per_s"])
+    assert r["realtime_factor"] == pytest.approx(r["compiled_steps_per_s"] * 1e-4)
+    with pytest.raises(ValueError):
+        bench_physics(-1.0)
+    assert main(["--seconds", "nan"]) == 2
+    assert capsys.readouterr().err.strip().startswith("error: seconds must be > 0")
+    out = tmp_path / "b.json"
+    fast = ["--seconds", "0.1", "--python-seconds", "0.05"]
+    assert main([*fast, "--json", str(tmp_path / "missing" / "b.json")]) == 1
+    assert "cannot write" in capsys.readouterr().err
+    assert main([*fast, "--json", str(out)]) == 0
+    assert "real-time factor" in capsys.readouterr().out
+    import json
+
+    assert json.loads(out.read_text())["target_realtime_factor"] == 50.0
+
+
+def test_result_does_not_depend_on_how_a_hold_is_split_into_calls():
+    # the lumped Δ is a function of time inside the kernel, so one 40 ms call equals ten 4 ms calls
+    cfg = SimConfig(disturbance="thesis", seed=8)
+    a, b = airborne(config=cfg), airborne(config=cfg)
+    u = np.array([1.05 * MG, 0.001, -0.001, 0.0005])
+    for _ in range(20):
+        a.step(u, 0.04)
+        for _ in range(10):
+            b.step(u, 0.004)
+    assert a.t == pytest.approx(b.t, abs=1e-12)
+    assert np.allclose(a.state, b.state, rtol=0, atol=1e-10)
+    assert np.allclose(a.disturbance_now(), b.disturbance_now(), rtol=0, atol=1e-12)

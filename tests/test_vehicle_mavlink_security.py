@@ -1,0 +1,172 @@
+"""MAVLink 2 signing, and the bad-input storm: >= 10,000 mutated and random datagrams at a running
+vehicle, which must keep streaming and then obey an arm command."""
+
+from __future__ import annotations
+
+import hashlib
+import socket
+import time
+
+import numpy as np
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink2
+from vehicle_proc import exit_counters
+
+M = mavutil.mavlink
+PASSPHRASE = "correct horse battery staple"
+KEY = hashlib.sha256(PASSPHRASE.encode()).digest()
+ARMED = M.MAV_MODE_FLAG_SAFETY_ARMED
+NAN, INF = float("nan"), float("inf")
+
+
+def test_signing(vehicle):
+    proc, link = vehicle("--signing-key", PASSPHRASE, "--speedup", "2")
+    m = link.recv("ATTITUDE")
+    assert m._header.incompat_flags & mavlink2.MAVLINK_IFLAG_SIGNED  # outgoing telemetry is signed
+    # unsigned command: rejected, no ACK
+    assert link.arm(timeout=0.7) is None
+    # wrongly signed command: rejected, no ACK
+    link.conn.setup_signing(hashlib.sha256(b"wrong").digest(), sign_outgoing=True)
+    assert link.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, timeout=0.7) is None
+    # correctly signed: accepted, and our side verifies the vehicle's signatures
+    link.conn.setup_signing(KEY, sign_outgoing=True)
+    assert link.arm().result == M.MAV_RESULT_ACCEPTED
+    assert link.recv("ATTITUDE", cond=lambda m: m._signed) is not None
+    # a replayed signed datagram is rejected (MAVLink 2 timestamp replay protection)
+    disarm = link.mav.command_long_encode(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, 0, 0, 0, 0, 0)
+    raw = bytes(disarm.pack(link.mav))
+    link.conn.write(raw)
+    assert link.recv("COMMAND_ACK").result == M.MAV_RESULT_ACCEPTED
+    assert link.arm().result == M.MAV_RESULT_ACCEPTED
+    link.drain()
+    link.conn.write(raw)
+    assert link.recv("COMMAND_ACK", timeout=0.7) is None
+    assert link.recv("HEARTBEAT", timeout=2.0).base_mode & ARMED
+    rejected = exit_counters(vehicle.stop(proc))["rejected"]
+    assert rejected.get("unsigned", 0) >= 1
+    assert rejected.get("bad_signature", 0) >= 2  # wrong key + replay
+
+
+def _hostile_messages(mav) -> list:
+    """CRC-valid messages with bad content: each must be rejected, none may arm or steer the vehicle."""
+    e = mav
+    return [
+        e.set_attitude_target_encode(0, 1, 1, 0, [NAN, 0, 0, 0], 0, 0, 0, 0.5),
+        e.set_attitude_target_encode(0, 1, 1, 0, [0.5, 0, 0, 0], 0, 0, 0, 0.5),
+        e.set_attitude_target_encode(0, 1, 1, 0, [1, 0, 0, 0], 0, 0, 0, 7.0),
+        e.set_attitude_target_encode(0, 1, 1, 0, [1, 0, 0, 0], INF, 0, 0, 0.5),
+        e.set_attitude_target_encode(0, 1, 1, 0, [1, 0, 0, 0], 1e6, 0, 0, 0.5),
+        e.set_attitude_target_encode(0, 1, 1, 32, [1, 0, 0, 0], 0, 0, 0, 0.5),
+        e.set_attitude_target_encode(0, 9, 1, 0, [1, 0, 0, 0], 0, 0, 0, 0.5),
+        e.set_actuator_control_target_encode(0, 0, 1, 1, [NAN, 0, 0, 0.5, 0, 0, 0, 0]),
+        e.set_actuator_control_target_encode(0, 0, 1, 1, [0, 0, 0, 3.0, 0, 0, 0, 0]),
+        e.set_actuator_control_target_encode(0, 0, 1, 1, [-2, 0, 0, 0.5, 0, 0, 0, 0]),
+        e.set_actuator_control_target_encode(0, 2, 1, 1, [0, 0, 0, 0.5, 0, 0, 0, 0]),
+        e.set_actuator_control_target_encode(0, 0, 1, 77, [0, 0, 0, 0.5, 0, 0, 0, 0]),
+        e.command_long_encode(7, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0),
+        e.command_long_encode(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 3, 0, 0, 0, 0, 0, 0),
+        e.command_long_encode(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, NAN, 0, 0, 0, 0, 0, 0),
+        e.command_long_encode(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 99, 0, 0, 0, 0, 0),
+        e.command_long_encode(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 2, 0, 0, 0, 0, 0),
+        e.command_long_encode(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 1, 0, 0, 0, 0, 0),
+        e.command_long_encode(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 0, 1, 0, 0, 0, 0, 0),
+        e.command_long_encode(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 1.5, 0, 0, 0, 0, 0),
+        e.command_long_encode(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 30, 10, 0, 0, 0, 0, 0),
+        e.command_long_encode(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, INF, 1e4, 0, 0, 0, 0, 0),
+        e.command_long_encode(1, 1, 31337, 0, 0, 0, 0, 0, 0, 0, 0),
+        e.command_long_encode(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, 4242, 0, 0, 0, 0, 0, 0),
+        e.set_mode_encode(1, 0, 1),
+        e.set_mode_encode(5, 1, 1),
+        e.param_set_encode(1, 1, b"SIM_U1_MAX", NAN, M.MAV_PARAM_TYPE_REAL32),
+        e.param_set_encode(1, 1, b"SIM_U1_MAX", -5.0, M.MAV_PARAM_TYPE_REAL32),
+        e.param_set_encode(1, 1, b"NO_SUCH_PARAM", 1.0, M.MAV_PARAM_TYPE_REAL32),
+        e.param_request_read_encode(1, 1, b"", 999),
+        e.param_request_list_encode(9, 1),
+        e.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0),
+        e.timesync_encode(0, 1),
+    ]
+
+
+def storm(rng: np.random.Generator, n: int) -> list[bytes]:
+    """``n`` seeded datagrams: random bytes, bit-flipped / truncated / glued / re-headed valid packets,
+    MAVLink 1 frames, unknown message ids and CRC-valid hostile content."""
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=191)
+    mav1 = mavlink2.MAVLink(None, srcSystem=1, srcComponent=191)
+    hostile = [bytes(m.pack(mav)) for m in _hostile_messages(mav)]
+    v1 = [bytes(m.pack(mav1, force_mavlink1=True)) for m in _hostile_messages(mav1)[12:20]]
+    out = []
+    for _ in range(n):
+        kind = rng.integers(0, 8)
+        base = bytearray(hostile[rng.integers(len(hostile))])
+        if kind == 0:
+            d = rng.bytes(int(rng.integers(0, 300)))
+        elif kind == 1:
+            for _k in range(int(rng.integers(1, 6))):
+                i = int(rng.integers(len(base)))
+                base[i] ^= 1 << int(rng.integers(8))
+            d = bytes(base)
+        elif kind == 2:
+            d = bytes(base[: int(rng.integers(0, len(base)))])
+        elif kind == 3:
+            d = bytes(base) + rng.bytes(int(rng.integers(1, 40))) + bytes(hostile[rng.integers(len(hostile))])
+        elif kind == 4:
+            hdr = bytes([0xFD, int(rng.integers(0, 256)), int(rng.integers(0, 2)), 0, 0, 1, 191])
+            d = hdr + rng.bytes(3) + rng.bytes(int(rng.integers(0, 260)))
+        elif kind == 5:
+            d = (
+                v1[rng.integers(len(v1))]
+                if rng.random() < 0.5
+                else bytes([0xFE]) + rng.bytes(int(rng.integers(5, 60)))
+            )
+        elif kind == 6:  # unknown message id, framing and length consistent
+            payload = rng.bytes(int(rng.integers(1, 40)))
+            mid = int(rng.integers(50000, 60000))
+            hdr = bytes([0xFD, len(payload), 0, 0, 0, 1, 191, mid & 0xFF, (mid >> 8) & 0xFF, mid >> 16])
+            d = hdr + payload + rng.bytes(2)
+        else:
+            d = bytes(base)  # CRC-valid hostile content
+        out.append(d)
+    return out
+
+
+def test_bad_input_storm(vehicle):
+    proc, link = vehicle("--quiet")
+    assert link.recv("ATTITUDE") is not None
+    target = link.vehicle_address
+    assert target is not None
+    datagrams = storm(np.random.default_rng(20240613), 12_000)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        for i in range(0, len(datagrams), 500):
+            for d in datagrams[i : i + 500]:
+                s.sendto(d, target)
+            # pace on the vehicle: its socket queue is FIFO, so this TIMESYNC is answered only after
+            # the burst has been read (keeps a loaded machine from dropping datagrams in the kernel)
+            link.mav.timesync_send(0, i + 1)
+            assert link.recv("TIMESYNC", timeout=10.0, cond=lambda m, i=i: m.ts1 == i + 1) is not None
+    link.drain()
+    # still streaming at its rate, still disarmed (nothing in the storm was a valid arm), obeys arm
+    time.sleep(0.5)
+    n_att = sum(1 for _t, m in link.drain() if m.get_type() == "ATTITUDE")
+    assert n_att >= 50, n_att
+    hb = link.recv("HEARTBEAT", timeout=2.0)
+    assert not hb.base_mode & ARMED and hb.custom_mode == 0
+    assert link.arm().result == M.MAV_RESULT_ACCEPTED
+    assert link.recv("HEARTBEAT", timeout=2.0, cond=lambda m: m.base_mode & ARMED) is not None
+    counters = exit_counters(vehicle.stop(proc))
+    rejected = counters["rejected"]
+    assert counters["received"]["datagrams"] >= 10_000, counters
+    for internal in ("handler_error", "parse_error", "control_fault", "telemetry_error", "loop_error"):
+        assert rejected.get(internal, 0) == 0, rejected
+    for reason in (
+        "bad_crc",
+        "truncated",
+        "unknown_msgid",
+        "non_finite",
+        "non_unit_quaternion",
+        "out_of_range",
+        "other_sysid",
+        "unknown_param",
+        "bad_param_value",
+    ):
+        assert rejected.get(reason, 0) > 0, (reason, rejected)
+    assert counters["rejected_total"] >= 5_000
