@@ -12,9 +12,10 @@
   ``.tlog`` stamps — vs raw pymavlink pack + parse of the same four messages in one process, the
   floor for this stack;
 * training: seconds per BP and per LM epoch on ``--train-samples`` samples (default 700,000 =
-  the 70 % training split of the 1,000,000-sample dataset), on a synthetic (e, ė) → k regression of
-  the same shape (the cost of an epoch depends on the sample count and the network, not on the
-  values); LM's epoch against BP's.
+  the 70 % training split of the 1,000,000-sample dataset): the x channel's split of
+  ``gains/data/dataset.npz`` when ``quadlink train`` has written it, else a synthetic (e, ė) → k
+  regression of the same shape (an epoch's cost depends on the sample count and the network, not
+  on the values); LM's epoch against BP's.
 
 Torch parts are skipped with a notice when torch is not installed, network parts when the shipped
 weights are missing.  ``--md`` writes the printed report with the date and the machine.
@@ -33,7 +34,7 @@ import struct
 import sys
 import tempfile
 import time
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -61,12 +62,15 @@ def read_tlog(path: Path) -> list[tuple[float, Any]]:
     mav.robust_parsing = True
     out: list[tuple[float, Any]] = []
     i = 0
-    while i + 8 + 12 <= len(data):
+    while i + 8 + 8 <= len(data):
         (stamp,) = struct.unpack_from(">Q", data, i)
         i += 8
-        if data[i] != 0xFD:  # MAVLink 2 start byte
+        if data[i] == 0xFD:  # MAVLink 2: 10-byte header + payload + CRC (+ 13-byte signature)
+            n = 12 + data[i + 1] + (13 if data[i + 2] & 0x01 else 0)
+        elif data[i] == 0xFE:  # MAVLink 1: 6-byte header + payload + CRC
+            n = 8 + data[i + 1]
+        else:
             break
-        n = 12 + data[i + 1] + (13 if data[i + 2] & 0x01 else 0)
         msgs = mav.parse_buffer(data[i : i + n]) or []
         out += [(stamp * 1e-6, m) for m in msgs if not isinstance(m, mavlink.MAVLink_bad_data)]
         i += n
@@ -131,7 +135,9 @@ def raw_pack_parse(cycles: int) -> dict[str, Any]:
         ms = k * 4
         down = (
             veh.attitude_encode(ms, 0.01, -0.02, 0.3, 0.001, 0.002, 0.003).pack(veh)
-            + veh.attitude_quaternion_encode(ms, 0.99, 0.01, 0.01, 0.1, 0.001, 0.002, 0.003, [0, 0, 0, 0]).pack(veh)
+            + veh.attitude_quaternion_encode(
+                ms, 0.99, 0.01, 0.01, 0.1, 0.001, 0.002, 0.003, [0, 0, 0, 0]
+            ).pack(veh)
             + veh.local_position_ned_encode(ms, 1.0, -2.0, -2.0, 0.1, 0.2, -0.01).pack(veh)
         )
         comp.parse_buffer(down)
@@ -199,7 +205,8 @@ def format_report(r: dict[str, Any]) -> str:
     lines.append("physics (RK4, dt 1e-4 s, all disturbances on)")
     if isinstance(p, dict):
         lines += [
-            f"  numba kernel        {p['compiled_steps_per_s']:14,.0f} steps/s  ({p['us_per_step']:.2f} µs/step, "
+            f"  numba kernel        {p['compiled_steps_per_s']:14,.0f} steps/s  "
+            f"({p['us_per_step']:.2f} µs/step, "
             f"real-time factor {p['realtime_factor']:.0f}x)",
             f"  plain-Python RK4    {p['python_steps_per_s']:14,.0f} steps/s",
             f"  ratio               {p['speedup']:14.1f} x",
@@ -213,7 +220,8 @@ def format_report(r: dict[str, Any]) -> str:
             lines.append(f"  {name:<16} step {us:8.1f} µs")
         for m in n["gain_eval_us"]:
             lines.append(
-                f"  6 {m.upper():<3} gains      numpy {n['gain_eval_us'][m]:8.1f} µs   torch {n['torch_eval_us'][m]:8.1f} µs"
+                f"  6 {m.upper():<3} gains      numpy {n['gain_eval_us'][m]:8.1f} µs   "
+                f"torch {n['torch_eval_us'][m]:8.1f} µs"
                 f"   torch/numpy {n['torch_over_numpy'][m]:6.2f} x"
             )
     else:
@@ -225,8 +233,10 @@ def format_report(r: dict[str, Any]) -> str:
         lines += [
             f"  lockstep loop       {m['cycles_per_s']:10,.0f} cycles/s over {m['cycles']} cycles "
             f"({m['cycles_per_s'] * 0.004:.1f}x real time)",
-            f"  round trip          p50 {rt['p50']:7.0f} µs   p90 {rt['p90']:7.0f} µs   p99 {rt['p99']:7.0f} µs",
-            f"  raw pack+parse      {raw['cycles_per_s']:10,.0f} cycles/s, p50 {raw['cycle_us']['p50']:.0f} µs per cycle",
+            f"  round trip          p50 {rt['p50']:7.0f} µs   p90 {rt['p90']:7.0f} µs   "
+            f"p99 {rt['p99']:7.0f} µs",
+            f"  raw pack+parse      {raw['cycles_per_s']:10,.0f} cycles/s, "
+            f"p50 {raw['cycle_us']['p50']:.0f} µs per cycle",
             f"  ratio               loop/raw cycles {m['cycles_ratio']:.3f}; round trip p50 / raw cycle "
             f"{m['rtt_over_raw_p50']:.1f} x",
         ]
@@ -271,13 +281,48 @@ def _nets(repeat: int) -> Any:
         return f"skipped: {exc}"
 
 
+#: The training data set ``quadlink train`` writes (not in git); its x-channel training split is
+#: timed when it is there, otherwise a synthetic regression of the same shape.
+DATASET = Path(__file__).resolve().parent / "data" / "dataset.npz"
+
+
+def _train_real(path: Path, n: int) -> dict[str, Any]:
+    """Seconds per BP and LM epoch on the first ``n`` samples of the x channel's training split."""
+    import torch
+
+    from gains.bp import BPConfig, train_bp
+    from gains.dataset import load
+    from gains.fit import fit_normalisation
+    from gains.lm import LMConfig, train_lm
+
+    cd = load(path).channels["x"]
+    if len(cd.y_train) < n:
+        raise ValueError(f"{path} has {len(cd.y_train)} training samples, fewer than {n}")
+    norm = fit_normalisation(cd)
+    X, y = norm.inputs(cd.X_train[:n]), norm.targets(cd.y_train[:n])
+    Xv, yv = norm.inputs(cd.X_val), norm.targets(cd.y_val)
+    res: dict[str, Any] = {"n_train": n, "threads": torch.get_num_threads()}
+    _, log = train_bp(X, y, Xv, yv, BPConfig(max_epochs=5, max_fail=100), seed=0)
+    res["bp_epoch_s"] = log.seconds / log.epochs
+    _, log = train_lm(X, y, Xv, yv, LMConfig(max_epochs=3, max_fail=100), seed=0)
+    res["lm_epoch_s"] = log.seconds / max(log.epochs, 1)
+    res["lm_solves_per_epoch"] = float(log.extra["solves"]) / max(log.epochs, 1)
+    res["data"] = f"{path.name}, channel x, training split"
+    return res
+
+
 def _train(n: int) -> Any:
     if importlib.util.find_spec("torch") is None:
         return "skipped: torch not installed"
-    from gains.bench_nets import _bench_training
+    if DATASET.is_file():
+        r = _train_real(DATASET, n)
+    else:
+        from gains.bench_nets import _bench_training
 
-    r = _bench_training(n)
-    r["data"] = "synthetic (e, ė) → k regression, shape of the training split"
+        r = _bench_training(n)
+        r["data"] = (
+            "synthetic (e, ė) → k regression of the training split's shape; gains/data/dataset.npz absent"
+        )
     r["lm_over_bp"] = r["lm_epoch_s"] / r["bp_epoch_s"]
     return r
 
@@ -287,7 +332,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="short run (seconds instead of minutes)")
     p.add_argument("--json", metavar="FILE", help="write the numbers as JSON")
     p.add_argument("--md", metavar="FILE", help="write the report as Markdown with the date and the machine")
-    p.add_argument("--train-samples", type=int, help=f"training samples (default {TRAIN_SPLIT:,}; quick 50,000)")
+    p.add_argument(
+        "--train-samples", type=int, help=f"training samples (default {TRAIN_SPLIT:,}; quick 50,000)"
+    )
     p.add_argument("--skip", default="", help=f"comma-separated parts to skip: {','.join(PARTS)}")
     return p
 
@@ -297,7 +344,9 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     skip = {s.strip() for s in args.skip.split(",") if s.strip()}
     if skip - set(PARTS):
-        print(f"quadlink bench: error: unknown part(s) {', '.join(sorted(skip - set(PARTS)))}", file=sys.stderr)
+        print(
+            f"quadlink bench: error: unknown part(s) {', '.join(sorted(skip - set(PARTS)))}", file=sys.stderr
+        )
         return 2
     n_train = args.train_samples or (50_000 if args.quick else TRAIN_SPLIT)
     if n_train < 100:
@@ -309,10 +358,13 @@ def main(argv: list[str] | None = None) -> int:
         torch.set_num_threads(1)
     except ModuleNotFoundError:
         pass
-    started = datetime.now(timezone.utc)
-    report: dict[str, Any] = {"date_utc": started.strftime("%Y-%m-%d %H:%M"), "machine": _machine(),
-                              "command": "quadlink bench" + (" " + shlex.join(argv) if argv else ""),
-                              "quick": args.quick}  # fmt: skip
+    started = datetime.now(UTC)
+    report: dict[str, Any] = {
+        "date_utc": started.strftime("%Y-%m-%d %H:%M"),
+        "machine": _machine(),
+        "command": "quadlink bench" + (" " + shlex.join(argv) if argv else ""),
+        "quick": args.quick,
+    }
     from sim_vehicle.bench import bench_physics
 
     plan = {
@@ -330,7 +382,8 @@ def main(argv: list[str] | None = None) -> int:
     text = format_report(report)
     mach = report["machine"]
     header = (
-        f"{report['date_utc']} UTC, {mach['cpu']}, {mach['cores']} cores, {mach['system']}, Python {mach['python']}; "
+        f"{report['date_utc']} UTC, {mach['cpu']}, {mach['cores']} cores, {mach['system']}, "
+        f"Python {mach['python']}; "
         f"load average at start {mach['loadavg_1_5_15']}"
     )
     print(header)
@@ -342,8 +395,9 @@ def main(argv: list[str] | None = None) -> int:
             Path(args.md).write_text(
                 f"<!-- generated by `{report['command']}`; do not edit by hand -->\n\n"
                 f"# quadlink bench\n\nCommand: `{report['command']}`\n\n{header}\n\n"
-                "Every figure is measured against its baseline in the same run (docstring of `gains/bench.py`). "
-                "The machine is shared: the load average shows how busy it was; the ratios are more stable than "
+                "Every figure is measured against its baseline in the same run (docstring of "
+                "`gains/bench.py`). The machine is shared: the load average shows how busy it was; the "
+                "ratios are more stable than "
                 "the absolute numbers.\n\n```\n" + text + "\n```\n"
             )
     except OSError as exc:

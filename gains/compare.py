@@ -15,8 +15,8 @@ Flies every controller on every scenario (``gains.scenarios``) and seed, in para
 * ``summary.csv`` (aggregates) and ``runs.csv`` (every run);
 * ``figures/<scenario>_*.png`` for the main scenarios (``gains.compare_plots``).
 
-``--quick`` is the CI version (30 s of flight — the circle starts at 20 s — one seed, three scenarios); it checks that its
-tables are complete and finite and exits 1 if not.
+``--quick`` is the CI version (30 s of flight — the circle starts at 20 s — one seed, three
+scenarios); it checks that its tables are complete and finite and exits 1 if not.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ import platform
 import shlex
 import sys
 import time
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 from gains import compare_tables as tables
@@ -37,9 +37,8 @@ from gains.sweep import ProgressBar, RunResult, RunSpec, make_executor, run_swee
 from quadlink.control.params import PRESET_NAMES, get_preset
 
 DEFAULT_CONTROLLERS: tuple[str, ...] = ("smc", "asmc", "abpsmc", "almsmc", "arbfsmc", "arbfsmc-online")
-NETWORK_CONTROLLERS = frozenset({"abpsmc", "almsmc", "arbfsmc", "arbfsmc-online"})
 QUICK_DURATION = 30.0
-DEFAULT_SEEDS = 3
+DEFAULT_SEEDS = 5
 
 
 class UsageError(ValueError):
@@ -67,7 +66,7 @@ def _positive_float(text: str) -> float:
 
 
 def _names(text: str) -> list[str]:
-    names = [n.strip() for n in text.split(",") if n.strip()]
+    names = list(dict.fromkeys(n.strip() for n in text.split(",") if n.strip()))
     if not names:
         raise argparse.ArgumentTypeError("empty list")
     return names
@@ -81,19 +80,36 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--list", action="store_true", help="list the scenarios and controllers, then exit")
     p.add_argument("--scenarios", type=_names, help="comma-separated scenario names (default: all)")
     p.add_argument("--controllers", type=_names, help="comma-separated controllers (default: all six)")
-    p.add_argument("--seeds", type=_positive_int, help=f"seeds per stochastic scenario (default {DEFAULT_SEEDS})")
-    p.add_argument("--duration", type=_positive_float, help="flight time [s] (default: the trajectory's 100 s)")
+    p.add_argument(
+        "--seeds", type=_positive_int, help=f"seeds per stochastic scenario (default {DEFAULT_SEEDS})"
+    )
+    p.add_argument(
+        "--duration", type=_positive_float, help="flight time [s] (default: the trajectory's 100 s)"
+    )
     p.add_argument("--preset", choices=PRESET_NAMES, default="digital", help="controller parameter set")
     p.add_argument(
-        "--rate", type=_positive_float, default=250.0, help="control rate [Hz] (default 250; thesis preset: 10000)"
+        "--rate",
+        type=_positive_float,
+        default=250.0,
+        help="control rate [Hz] (default 250; thesis preset: 10000)",
     )
     p.add_argument("--jobs", type=_positive_int, default=2, help="worker processes (default 2)")
     p.add_argument("--dask", metavar="ADDRESS", help="run on an existing Dask cluster (scheduler address)")
     p.add_argument("--mavlink", action="store_true", help="fly over MAVLink (a sim-vehicle process per run)")
-    p.add_argument("--out", default="compare_out", metavar="DIR", help="output directory (default compare_out)")
-    p.add_argument("--quick", action="store_true", help=f"short CI run: {QUICK_DURATION:g} s, 1 seed, 3 scenarios")
+    p.add_argument(
+        "--out", default="compare_out", metavar="DIR", help="output directory (default compare_out)"
+    )
+    p.add_argument(
+        "--quick", action="store_true", help=f"short CI run: {QUICK_DURATION:g} s, 1 seed, 3 scenarios"
+    )
     p.add_argument("--no-plots", action="store_true", help="write no figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no tables on stdout")
+    p.add_argument(
+        "--page",
+        metavar="FILE",
+        help="also refresh the generated blocks (<!-- generated:NAME --> ... <!-- /generated:NAME -->) "
+        "of a results page such as docs/results.md",
+    )
     return p
 
 
@@ -114,7 +130,9 @@ def available_controllers(names: list[str], preset: str) -> tuple[list[str], dic
 def _check_rate(rate: float) -> None:
     n = 1.0 / rate / 1e-4
     if abs(n - round(n)) > 1e-6 or round(n) < 1:
-        raise UsageError(f"--rate {rate:g} Hz: the control period must be a whole multiple of the 1e-4 s physics step")
+        raise UsageError(
+            f"--rate {rate:g} Hz: the control period must be a whole multiple of the 1e-4 s physics step"
+        )
 
 
 def plan(args: argparse.Namespace) -> tuple[list[RunSpec], dict[str, str], list[str], list[str]]:
@@ -126,18 +144,24 @@ def plan(args: argparse.Namespace) -> tuple[list[RunSpec], dict[str, str], list[
         raise UsageError(str(exc)) from None
     requested = args.controllers or list(DEFAULT_CONTROLLERS)
     ctrls, missing = available_controllers(requested, args.preset)
-    if args.controllers:
-        unknown = {n: why for n, why in missing.items() if n not in NETWORK_CONTROLLERS}
-        if missing:
-            raise UsageError("; ".join(f"{n}: {why}" for n, why in (unknown or missing).items()))
+    if args.controllers and missing:  # asked for by name: every one must fly
+        raise UsageError("; ".join(f"{n}: {why}" for n, why in missing.items()))
     if not ctrls:
         raise UsageError("no controller can be built")
     seeds = args.seeds or (1 if args.quick else DEFAULT_SEEDS)
     duration = args.duration or (QUICK_DURATION if args.quick else 100.0)
     _check_rate(args.rate)
     specs = [
-        RunSpec(sc.name, c, seed, duration, args.preset, args.rate, args.mavlink,
-                traces=sc.main and seed == 0 and not args.no_plots)  # fmt: skip
+        RunSpec(
+            sc.name,
+            c,
+            seed,
+            duration,
+            args.preset,
+            args.rate,
+            args.mavlink,
+            traces=sc.main and seed == 0 and not args.no_plots,
+        )
         for sc in scenarios
         for seed in sc.seeds(seeds)
         for c in ctrls
@@ -157,7 +181,9 @@ def _list() -> str:
 
 def scenario_markdown(name: str, cells: dict[str, tables.Cell], n_seeds: int) -> str:
     sc = SCENARIOS[name]
-    seeds = f"{n_seeds} seeds (mean ± sample standard deviation)" if sc.stochastic and n_seeds > 1 else "one run"
+    seeds = (
+        f"{n_seeds} seeds (mean ± sample standard deviation)" if sc.stochastic and n_seeds > 1 else "one run"
+    )
     parts = [
         f"## Scenario `{name}`",
         f"{sc.title}. {seeds}.",
@@ -189,10 +215,30 @@ def _disturbance_table(results: list[RunResult], preset: str) -> str:
     head = ["Scenario", *(f"{c}" for c in chans)]
     note = (
         f"Peak |Δ_i| of the vehicle's disturbance accelerations (lumped + wind drag) divided by SMC's fixed "
-        f"gain k_i of the `{preset}` preset ({', '.join(f'{c} {v:g}' for c, v in zip(chans, k, strict=True))}); "
+        f"gain k_i of the `{preset}` preset ({', '.join(f'{c} {v:g}' for c, v in zip(chans, k, strict=True))}"
+        "); "
         "> 1: the disturbance exceeds the bound SMC's fixed gain is designed for."
     )
     return note + "\n\n" + tables._md(head, rows)
+
+
+def _weights_line() -> str:
+    """Which network weights were flown (file and the first 12 hex digits of its SHA-256)."""
+    import hashlib
+
+    from quadlink.control.networks import METHODS, default_weights_dir
+
+    d = default_weights_dir()
+    parts = []
+    for m in METHODS:
+        f = d / f"{m}.npz"
+        if f.is_file():
+            parts.append(f"`{m}.npz` {hashlib.sha256(f.read_bytes()).hexdigest()[:12]}")
+    try:
+        where = d.resolve().relative_to(Path.cwd().resolve())
+    except ValueError:
+        where = d
+    return "Network weights (SHA-256): " + (", ".join(parts) if parts else "none found") + f" in `{where}`."
 
 
 def summary_markdown(
@@ -206,21 +252,26 @@ def summary_markdown(
 ) -> str:
     spec0 = results[0].spec
     seeds = max((r.spec.seed for r in results), default=0) + 1
-    mode = "over MAVLink (sim-vehicle --lockstep per run)" if spec0.mavlink else "in-process (gains.inprocess)"
+    mode = (
+        "over MAVLink (sim-vehicle --lockstep per run)" if spec0.mavlink else "in-process (gains.inprocess)"
+    )
     lines = [
         f"<!-- generated by `{command}`; do not edit by hand -->",
         "# quadlink compare — results",
         f"Command: `{command}`",
-        f"Generated {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC on {platform.machine()} "
-        f"({platform.system()}, Python {platform.python_version()}), {len(results)} runs in {wall:.0f} s wall.",
-        f"Thesis trajectory (`quadlink.reference` \"thesis\"), {spec0.duration:g} s; `{spec0.preset}` preset; "
+        f"Generated {datetime.now(UTC):%Y-%m-%d %H:%M} UTC on {platform.machine()} "
+        f"({platform.system()}, Python {platform.python_version()}), {len(results)} runs in "
+        f"{wall:.0f} s wall.",
+        f'Thesis trajectory (`quadlink.reference` "thesis"), {spec0.duration:g} s; `{spec0.preset}` preset; '
         f"control at {spec0.rate:g} Hz; physics RK4 at 1e-4 s; flown {mode}; controller model = Table 4.1. "
         f"Stochastic scenarios over seeds 0..{seeds - 1}, deterministic ones once. Spread = sample standard "
         "deviation over seeds (min and max in summary.csv).",
     ]
+    lines.append(_weights_line())
     if missing:
         lines.append(
-            "Not run (could not be built): " + "; ".join(f"{tables.LABELS.get(c, c)} — {why}" for c, why in missing.items())
+            "Not run (could not be built): "
+            + "; ".join(f"{tables.LABELS.get(c, c)} — {why}" for c, why in missing.items())
         )
     lines += [
         "## Scenarios",
@@ -231,7 +282,8 @@ def summary_markdown(
         "### Disturbance against SMC's fixed gain bound",
         _disturbance_table(results, spec0.preset),
         "## Winners per scenario",
-        "Lowest score among controllers with no failed run; score = geometric mean over the four axes (tracking: "
+        "Lowest score among controllers with no failed run; score = geometric mean over the four axes "
+        "(tracking: "
         "IAE) or the four inputs (effort: ∫U² dt; chattering: Σ|ΔU|) of the ratio to SMC (SMC = 1).",
         tables.winners_table(agg),
         "### Tracking score (geometric mean of IAE/SMC over x, y, z, yaw)",
@@ -245,16 +297,50 @@ def summary_markdown(
         if sc in agg:
             lines += [
                 f"## Beside the thesis: Table 6.1 ratios to SMC and ours (`{sc}`)",
-                "The thesis's numbers are source data (`gains.compare_tables.THESIS_TABLE_6_1`); only ratios to SMC "
+                "The thesis's numbers are source data (`gains.compare_tables.THESIS_TABLE_6_1`); only "
+                "ratios to SMC "
                 "are comparable, the absolute values depend on the trajectory details and the simulator.",
                 tables.tracking_ratio_table(agg[sc], thesis=True),
             ]
     lines += ["## The thesis's claims, checked here", claims_markdown(agg)]
     lines += ["## Failed runs", tables.failures_table(results)]
-    lines += ["## Files", ", ".join(f"[{s}.md]({s}.md)" for s in agg) + ", [summary.csv](summary.csv), [runs.csv](runs.csv)"]
+    lines += [
+        "## Files",
+        ", ".join(f"[{s}.md]({s}.md)" for s in agg) + ", [summary.csv](summary.csv), [runs.csv](runs.csv)",
+    ]
     if figures:
         lines.append("Figures: " + ", ".join(f"[{f.name}](figures/{f.name})" for f in figures))
     return "\n\n".join(lines) + "\n"
+
+
+def update_page(path: Path, blocks: dict[str, str]) -> list[str]:
+    """Replace each ``<!-- generated:NAME -->`` ... ``<!-- /generated:NAME -->`` block of the page at
+    ``path`` with ``blocks[NAME]``; the text outside the markers is left alone.  Returns the names
+    of the blocks the page has no markers for."""
+    text = path.read_text()
+    missing = []
+    for name, body in blocks.items():
+        start, end = f"<!-- generated:{name} -->", f"<!-- /generated:{name} -->"
+        i, j = text.find(start), text.find(end)
+        if i < 0 or j < i:
+            missing.append(name)
+            continue
+        text = text[: i + len(start)] + "\n" + body.strip() + "\n" + text[j:]
+    path.write_text(text)
+    return missing
+
+
+def page_blocks(agg: dict[str, dict[str, tables.Cell]], summary_head: str) -> dict[str, str]:
+    """The generated parts of docs/results.md: command and settings, winners, thesis beside ours, claims."""
+    blocks = {
+        "command": summary_head,
+        "winners": tables.winners_table(agg),
+        "claims": claims_markdown(agg),
+    }
+    for sc in ("lumped", "nominal"):
+        if sc in agg:
+            blocks[f"thesis-{sc}"] = tables.tracking_ratio_table(agg[sc], thesis=True)
+    return blocks
 
 
 def quick_check(agg: dict[str, dict[str, tables.Cell]], scenarios: list[str], ctrls: list[str]) -> list[str]:
@@ -294,8 +380,10 @@ def main(argv: list[str] | None = None) -> int:
     command = "quadlink compare" + ("" if not argv else " " + shlex.join(argv))
     if not args.quiet:
         where = f"Dask cluster {args.dask}" if args.dask else f"{args.jobs} worker processes"
-        print(f"{len(specs)} runs ({len(scen_names)} scenarios × {len(ctrls)} controllers × seeds) on {where}",
-              file=sys.stderr)  # fmt: skip
+        print(
+            f"{len(specs)} runs ({len(scen_names)} scenarios × {len(ctrls)} controllers × seeds) on {where}",
+            file=sys.stderr,
+        )
     t0 = time.perf_counter()
     try:
         with make_executor(args.jobs, args.dask) as ex:
@@ -321,21 +409,43 @@ def main(argv: list[str] | None = None) -> int:
         (out / f"{sc}.md").write_text(f"<!-- generated by `{command}`; do not edit by hand -->\n\n" + text)
     summary = summary_markdown(args, command, results, agg, missing, figures, wall)
     (out / "summary.md").write_text(summary)
-    (out / "claims.md").write_text(f"<!-- generated by `{command}`; do not edit by hand -->\n\n" + claims_markdown(agg))
+    (out / "claims.md").write_text(
+        f"<!-- generated by `{command}`; do not edit by hand -->\n\n" + claims_markdown(agg)
+    )
     files = tables.write_csv(results, agg, out)
+    if args.page:
+        page = Path(args.page)
+        head = (
+            summary.split("## Scenarios")[0]
+            .split("\n", 1)[1]
+            .replace("# quadlink compare — results", "")
+            .strip()
+        )
+        try:
+            missing_blocks = update_page(page, page_blocks(agg, head))
+        except OSError as exc:
+            print(f"quadlink compare: error: cannot update {page}: {exc.strerror or exc}", file=sys.stderr)
+            return 1
+        for name in missing_blocks:
+            print(f"quadlink compare: note: {page} has no generated:{name} block", file=sys.stderr)
     if not args.quiet:
         print(summary)
         for text in per_scenario.values():
             print(text)
-        print(f"wrote {out}/summary.md, {len(per_scenario)} scenario tables, {', '.join(f.name for f in files)}, "
-              f"{len(figures)} figures")  # fmt: skip
+        print(
+            f"wrote {out}/summary.md, {len(per_scenario)} scenario tables, "
+            f"{', '.join(f.name for f in files)}, "
+            f"{len(figures)} figures"
+        )
     if args.quick:
         problems = quick_check(agg, scen_names, ctrls)
         if problems:
             print("quadlink compare --quick: table incomplete:\n  " + "\n  ".join(problems), file=sys.stderr)
             return 1
-        print(f"quick check: {len(scen_names)} scenarios × {len(ctrls)} controllers complete and finite",
-              file=sys.stderr)  # fmt: skip
+        print(
+            f"quick check: {len(scen_names)} scenarios × {len(ctrls)} controllers complete and finite",
+            file=sys.stderr,
+        )
     return 0
 
 

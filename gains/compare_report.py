@@ -58,20 +58,32 @@ CLAIMS: tuple[Claim, ...] = (
     Claim(
         "ABPSMC, ALMSMC and ARBFSMC each have a lower x and y IAE than SMC",
         "Table 6.1, Figs. 6.1-6.2",
-        lambda g: None
-        if any(_lower(g, c, "smc", ("x", "y")) is None for c in NN)
-        else all(_lower(g, c, "smc", ("x", "y")) for c in NN),
+        lambda g: (
+            None
+            if any(_lower(g, c, "smc", ("x", "y")) is None for c in NN)
+            else all(_lower(g, c, "smc", ("x", "y")) for c in NN)
+        ),
     ),
     Claim(
         "ARBFSMC has the lowest x and y IAE of SMC, ABPSMC, ALMSMC, ARBFSMC",
         "Table 6.1, Ch. 6 text",
         lambda g: _lowest(g, "arbfsmc", THESIS_SET, ("x", "y")),
     ),
-    Claim("ALMSMC has a lower x and y IAE than ABPSMC", "Ch. 6 text", lambda g: _lower(g, "almsmc", "abpsmc", ("x", "y"))),
     Claim(
-        "ARBFSMC has the lowest z IAE of the four", "Table 6.1", lambda g: _lowest(g, "arbfsmc", THESIS_SET, ("z",))
+        "ALMSMC has a lower x and y IAE than ABPSMC",
+        "Ch. 6 text",
+        lambda g: _lower(g, "almsmc", "abpsmc", ("x", "y")),
     ),
-    Claim("SMC has the lowest yaw IAE of the four", "Table 6.1", lambda g: _lowest(g, "smc", THESIS_SET, ("yaw",))),
+    Claim(
+        "ARBFSMC has the lowest z IAE of the four",
+        "Table 6.1",
+        lambda g: _lowest(g, "arbfsmc", THESIS_SET, ("z",)),
+    ),
+    Claim(
+        "SMC has the lowest yaw IAE of the four",
+        "Table 6.1",
+        lambda g: _lowest(g, "smc", THESIS_SET, ("yaw",)),
+    ),
 )
 
 EFFORT_CLAIM = "ABPSMC, ALMSMC and ARBFSMC each need less control effort (∫U²) and chatter less than SMC"
@@ -117,7 +129,9 @@ def claim_results(agg: dict[str, dict[str, Cell]]) -> list[tuple[str, str, str, 
     for sc, cells in agg.items():
         r = _effort_holds(cells)
         (unk if r is None else yes if r else no).append(sc)
-    rows.append((EFFORT_CLAIM, "Figs. 6.5-6.8, Ch. 6 summary", "figures only (no numbers)", _verdict(yes, no, unk)))
+    rows.append(
+        (EFFORT_CLAIM, "Figs. 6.5-6.8, Ch. 6 summary", "figures only (no numbers)", _verdict(yes, no, unk))
+    )
     return rows
 
 

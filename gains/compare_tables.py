@@ -133,9 +133,7 @@ def aggregate(results: Iterable[RunResult]) -> dict[str, dict[str, Cell]]:
     out: dict[str, dict[str, Cell]] = {}
     for (sc, ctrl), runs in groups.items():
         ok = [r for r in runs if r.ok]
-        axes = {
-            a: {m: Stat.of([r.axes[a][i] for r in ok]) for i, m in enumerate(AXIS_METRICS)} for a in AXES
-        }
+        axes = {a: {m: Stat.of([r.axes[a][i] for r in ok]) for i, m in enumerate(AXIS_METRICS)} for a in AXES}
         inputs = {
             u: {m: Stat.of([r.inputs[u][i] for r in ok]) for i, m in enumerate(INPUT_METRICS)} for u in INPUTS
         }
@@ -238,6 +236,7 @@ def _geomean(values: list[float]) -> float:
 
 def scores(cells: dict[str, Cell]) -> dict[str, dict[str, float]]:
     """controller → {"tracking", "effort", "chattering"} score (see the module doc); NaN if it failed."""
+
     def metric(cell: Cell, kind: str) -> list[float]:
         if kind == "tracking":
             return [cell.axes[a]["IAE"].mean for a in AXES]
@@ -283,7 +282,9 @@ def winners_table(agg: dict[str, dict[str, Cell]]) -> str:
         for kind in ("tracking", "effort", "chattering"):
             c = w[kind]
             row.append(f"{LABELS.get(c, c)} ({fmt(s[c][kind])})" if c else "— (all failed)")
-        failed = [f"{LABELS.get(c, c)} {cell.n_failed}/{cell.n_runs}" for c, cell in cells.items() if cell.n_failed]
+        failed = [
+            f"{LABELS.get(c, c)} {cell.n_failed}/{cell.n_runs}" for c, cell in cells.items() if cell.n_failed
+        ]
         row.append(", ".join(failed) if failed else "none")
         rows.append(row)
     return _md(["Scenario", "tracking", "effort (∫U²)", "chattering", "failed runs"], rows)
@@ -303,11 +304,16 @@ def scores_table(agg: dict[str, dict[str, Cell]], kind: str) -> str:
 
 def failures_table(results: Iterable[RunResult]) -> str:
     rows = [
-        [r.spec.scenario, LABELS.get(r.spec.controller, r.spec.controller), str(r.spec.seed), r.reason,
-         fmt(r.fail_time)]
+        [
+            r.spec.scenario,
+            LABELS.get(r.spec.controller, r.spec.controller),
+            str(r.spec.seed),
+            r.reason,
+            fmt(r.fail_time),
+        ]
         for r in results
         if not r.ok
-    ]  # fmt: skip
+    ]
     if not rows:
         return "No run failed."
     return _md(["Scenario", "Controller", "seed", "reason", "at t [s]"], rows)
@@ -320,31 +326,86 @@ def write_csv(results: list[RunResult], agg: dict[str, dict[str, Cell]], out_dir
     summary = out_dir / "summary.csv"
     with summary.open("w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["scenario", "controller", "channel", "metric", "mean", "std", "min", "max", "n_ok",
-                    "n_failed", "ratio_to_smc"])  # fmt: skip
+        w.writerow(
+            [
+                "scenario",
+                "controller",
+                "channel",
+                "metric",
+                "mean",
+                "std",
+                "min",
+                "max",
+                "n_ok",
+                "n_failed",
+                "ratio_to_smc",
+            ]
+        )
         for sc, cells in agg.items():
             smc = cells.get("smc")
             for c, cell in cells.items():
-                blocks = [(a, m, cell.axes[a][m], smc.axes[a][m] if smc else None) for a in AXES for m in AXIS_METRICS]
+                blocks = [
+                    (a, m, cell.axes[a][m], smc.axes[a][m] if smc else None)
+                    for a in AXES
+                    for m in AXIS_METRICS
+                ]
                 blocks += [
-                    (u, m, cell.inputs[u][m], smc.inputs[u][m] if smc else None) for u in INPUTS for m in INPUT_METRICS
+                    (u, m, cell.inputs[u][m], smc.inputs[u][m] if smc else None)
+                    for u in INPUTS
+                    for m in INPUT_METRICS
                 ]
                 for ch, m, st, ref in blocks:
                     ratio = _ratio(st.mean, ref.mean) if ref is not None else float("nan")
-                    w.writerow([sc, c, ch, m, _num(st.mean), _num(st.std), _num(st.lo), _num(st.hi), st.n,
-                                cell.n_failed, _num(ratio)])  # fmt: skip
+                    w.writerow(
+                        [
+                            sc,
+                            c,
+                            ch,
+                            m,
+                            _num(st.mean),
+                            _num(st.std),
+                            _num(st.lo),
+                            _num(st.hi),
+                            st.n,
+                            cell.n_failed,
+                            _num(ratio),
+                        ]
+                    )
     runs = out_dir / "runs.csv"
     with runs.open("w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["scenario", "controller", "seed", "mode", "ok", "reason", "fail_time", "channel", "metric",
-                    "value", "wall_s"])  # fmt: skip
+        w.writerow(
+            [
+                "scenario",
+                "controller",
+                "seed",
+                "mode",
+                "ok",
+                "reason",
+                "fail_time",
+                "channel",
+                "metric",
+                "value",
+                "wall_s",
+            ]
+        )
         for r in results:
             mode = "mavlink" if r.spec.mavlink else "in-process"
-            head = [r.spec.scenario, r.spec.controller, r.spec.seed, mode, int(r.ok), r.reason, _num(r.fail_time)]
+            head = [
+                r.spec.scenario,
+                r.spec.controller,
+                r.spec.seed,
+                mode,
+                int(r.ok),
+                r.reason,
+                _num(r.fail_time),
+            ]
             vals = [(a, m, r.axes[a][i]) for a in r.axes for i, m in enumerate(AXIS_METRICS)]
             vals += [(u, m, r.inputs[u][i]) for u in r.inputs for i, m in enumerate(INPUT_METRICS)]
-            vals += [(ch, "dist_peak", v) for ch, v in zip(("x", "y", "z", "phi", "theta", "psi"), r.dist_peak,
-                                                           strict=True)]  # fmt: skip
+            vals += [
+                (ch, "dist_peak", v)
+                for ch, v in zip(("x", "y", "z", "phi", "theta", "psi"), r.dist_peak, strict=True)
+            ]
             for ch, m, v in vals or [("", "", float("nan"))]:
                 w.writerow([*head, ch, m, _num(v), f"{r.wall_s:.2f}"])
     return [summary, runs]

@@ -114,15 +114,16 @@ def write_report(out_dir: Path, report: dict[str, Any]) -> None:
         f"{report.get('max_attempts')} attempts (the best attempt by validation error is kept).",
         "",
         "Errors in the gain's units (m/s² for x, y, z; rad/s² for φ, θ, ψ), after the flight-side clamp. "
-        "`floor` = test MSE of a 48×48 binned conditional mean of k given (e, ė) — what no function of "
-        "(e, ė) can beat by much.",
+        "`binned ref.` = test MSE of a 48×48 binned conditional mean of the training k given (e, ė): "
+        "a nonparametric reference for how much of k (e, ė) explains at all (k also depends on the "
+        "law's history); a smooth fit can beat it. `time` is that of the shipped attempt.",
         "",
     ]
     for method, res in report["methods"].items():
         lines += [f"## {method}: {res.get('description', '')}", ""]
         lines.append(
             "| channel | epochs | stop | time [s] | attempts | MSE train | MSE val | MSE test | "
-            "RMSE test | NMSE test | floor | pass |"
+            "RMSE test | NMSE test | binned ref. | pass |"
         )
         lines.append("|---|---|---|---|---|---|---|---|---|---|---|---|")
         for ch, r in res["channels"].items():

@@ -81,10 +81,14 @@ _ALL: tuple[Scenario, ...] = (
     _wind(2.0),
     _wind(5.0),
     _wind(8.0),
-    Scenario("mass+30", "true mass = 1.3 × nominal (controller keeps the nominal model)", {"mass_scale": 1.3}),
+    Scenario(
+        "mass+30", "true mass = 1.3 × nominal (controller keeps the nominal model)", {"mass_scale": 1.3}
+    ),
     Scenario("inertia+20", "true inertia = 1.2 × nominal", {"inertia_scale": 1.2}),
     Scenario("inertia-20", "true inertia = 0.8 × nominal", {"inertia_scale": 0.8}),
-    Scenario("noise", "telemetry noise, scale 1 (sim_vehicle.sensors.NOISE_STD)", sensor_noise=1.0, stochastic=True),
+    Scenario(
+        "noise", "telemetry noise, scale 1 (sim_vehicle.sensors.NOISE_STD)", sensor_noise=1.0, stochastic=True
+    ),
     Scenario(
         "beyond-bound",
         f"lumped disturbance × {BEYOND_BOUND_SCALE:g}: |Δ_x|, |Δ_y| exceed SMC's fixed k_x = k_y",

@@ -135,13 +135,27 @@ def _fly_inprocess(spec: RunSpec, sc: Scenario) -> Any:
     )
 
 
-def demo_args(controller: str, duration: float, rate: float, preset: str, log: str, vehicle_args: list[str]) -> Any:
+def demo_args(
+    controller: str, duration: float, rate: float, preset: str, log: str, vehicle_args: list[str]
+) -> Any:
     """``quadlink demo`` options (parsed by quadlink's own CLI parser, so every default is its own):
     the thesis trajectory, actuator output, Table 4.1 nominal model, quiet."""
     from quadlink.cli import build_parser
 
-    argv = ["demo", "--traj", "thesis", "--duration", repr(float(duration)), "--rate", repr(float(rate)),
-            "--preset", preset, "--quiet", "--log", log] + [f"--vehicle-arg={a}" for a in vehicle_args]  # fmt: skip
+    argv = [
+        "demo",
+        "--traj",
+        "thesis",
+        "--duration",
+        repr(float(duration)),
+        "--rate",
+        repr(float(rate)),
+        "--preset",
+        preset,
+        "--quiet",
+        "--log",
+        log,
+    ] + [f"--vehicle-arg={a}" for a in vehicle_args]
     args = build_parser().parse_args(argv)
     args.ctrl = controller  # after parsing: the CLI's --ctrl choices do not list every registered controller
     return args
@@ -154,18 +168,22 @@ def _fly_mavlink(spec: RunSpec, sc: Scenario) -> Any:
     with tempfile.TemporaryDirectory(prefix="quadlink-compare-") as tmp:
         vfile = write_vehicle_file(sc, spec.seed, Path(tmp) / "vehicle.toml")
         args = demo_args(
-            spec.controller, spec.duration, spec.rate, spec.preset, str(Path(tmp) / "log"),
+            spec.controller,
+            spec.duration,
+            spec.rate,
+            spec.preset,
+            str(Path(tmp) / "log"),
             [f"--vehicle={vfile}", "--quiet"],
-        )  # fmt: skip
+        )
         result = demo(args, out=io.StringIO())
     if result.exit_code != 0 and (result.record is None or len(result.record) == 0):
         raise RuntimeError(f"MAVLink flight failed: {result.message}")
     if result.exit_code != 0:
-        raise _PartialFlight(result.message, result.record)
+        raise _PartialFlightError(result.message, result.record)
     return result.record
 
 
-class _PartialFlight(RuntimeError):
+class _PartialFlightError(RuntimeError):
     def __init__(self, message: str, record: Any) -> None:
         super().__init__(message)
         self.record = record
@@ -180,7 +198,7 @@ def run_one(spec: RunSpec) -> RunResult:
     sc = SCENARIOS[spec.scenario]
     try:
         rec = _fly_mavlink(spec, sc) if spec.mavlink else _fly_inprocess(spec, sc)
-    except _PartialFlight as exc:
+    except _PartialFlightError as exc:
         t_end = float(exc.record.t[-1]) if len(exc.record) else 0.0
         return RunResult(spec, False, f"flight aborted: {exc}", t_end, wall_s=time.perf_counter() - t0)
     except Exception as exc:  # a diverging plant can raise anywhere; the run is failed, not the sweep
@@ -275,7 +293,8 @@ class ProgressBar:
         n = self.width * self.done // self.total
         bar = "#" * n + "-" * (self.width - n)
         fail = f"  {self.failed} failed" if self.failed else ""
-        line = f"[{bar}] {self.done}/{self.total} runs  {self._clock(el)} elapsed  ~{self._clock(left)} left{fail}"
+        times = f"{self._clock(el)} elapsed  ~{self._clock(left)} left"
+        line = f"[{bar}] {self.done}/{self.total} runs  {times}{fail}"
         self.out.write(("\r" + line) if self.tty else (line + "\n"))
         if self.tty and self.done == self.total:
             self.out.write("\n")

@@ -202,7 +202,10 @@ def _terminate(_signum, _frame) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    # Until the server installs its own handlers, SIGINT / SIGTERM end start-up quietly (also when
+    # the process was started with SIGINT ignored, as background jobs of a shell are).
     signal.signal(signal.SIGTERM, _terminate)
+    signal.signal(signal.SIGINT, _terminate)
     args = build_parser().parse_args(argv)
     try:
         params, config = build_config(args)

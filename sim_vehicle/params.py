@@ -90,7 +90,8 @@ class VehicleParams:
             positive={"mass", "g", "Ix", "Iy", "Iz", "Ir", "b", "d", "l", "mass_scale", "inertia_scale"},
         )
         if self.omega_max == 0.0:
-            hover = math.sqrt(self.mass * self.mass_scale * self.g / (4.0 * self.b))
+            # Sized on the *nominal* airframe: extra payload (mass_scale > 1) does not buy stronger motors.
+            hover = math.sqrt(self.mass * self.g / (4.0 * self.b))
             object.__setattr__(self, "omega_max", math.sqrt(2.0) * hover)
 
     @property

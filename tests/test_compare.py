@@ -160,9 +160,17 @@ def test_a_crashing_run_is_a_failed_result_not_a_crash():
 
 def test_scenarios_stable_names_and_list(capsys):
     assert SCENARIO_NAMES == (
-        "nominal", "lumped", "wind-2", "wind-5", "wind-8", "mass+30", "inertia+20", "inertia-20", "noise",
+        "nominal",
+        "lumped",
+        "wind-2",
+        "wind-5",
+        "wind-8",
+        "mass+30",
+        "inertia+20",
+        "inertia-20",
+        "noise",
         "beyond-bound",
-    )  # fmt: skip
+    )
     assert compare.main(["--list"]) == 0
     text = capsys.readouterr().out
     assert all(n in text for n in SCENARIO_NAMES)
@@ -200,9 +208,11 @@ def test_dask_executor_gives_the_same_numbers_as_processes():
     from distributed import LocalCluster
 
     specs = [RunSpec("lumped", "smc", 1, 3.0), RunSpec("noise", "asmc", 0, 3.0)]
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
-        with make_executor(dask_address=cluster.scheduler_address) as ex:
-            via_dask = run_sweep(specs, ex)
+    with (
+        LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster,
+        make_executor(dask_address=cluster.scheduler_address) as ex,
+    ):
+        via_dask = run_sweep(specs, ex)
     with make_executor(jobs=2) as ex:
         via_pool = run_sweep(specs, ex)
     for a, b in zip(via_dask, via_pool, strict=True):
@@ -214,16 +224,45 @@ def test_dask_cli_on_a_local_cluster(tmp_path):
     from distributed import LocalCluster
 
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
-        rc = compare.main(["--dask", cluster.scheduler_address, "--scenarios", "lumped", "--controllers", "smc",
-                           "--duration", "2", "--seeds", "2", "--no-plots", "--quiet", "--out", str(tmp_path)])  # fmt: skip
+        rc = compare.main(
+            [
+                "--dask",
+                cluster.scheduler_address,
+                "--scenarios",
+                "lumped",
+                "--controllers",
+                "smc",
+                "--duration",
+                "2",
+                "--seeds",
+                "2",
+                "--no-plots",
+                "--quiet",
+                "--out",
+                str(tmp_path),
+            ]
+        )
     assert rc == 0
     runs = {(r["seed"], r["mode"]) for r in csv.DictReader((tmp_path / "runs.csv").open())}
     assert runs == {("0", "in-process"), ("1", "in-process")}
 
 
 def test_dask_unreachable_scheduler_is_a_one_line_error(tmp_path, capsys):
-    rc = compare.main(["--dask", "tcp://127.0.0.1:1", "--scenarios", "nominal", "--controllers", "smc",
-                       "--duration", "1", "--quiet", "--out", str(tmp_path)])  # fmt: skip
+    rc = compare.main(
+        [
+            "--dask",
+            "tcp://127.0.0.1:1",
+            "--scenarios",
+            "nominal",
+            "--controllers",
+            "smc",
+            "--duration",
+            "1",
+            "--quiet",
+            "--out",
+            str(tmp_path),
+        ]
+    )
     assert rc == 2
     assert "cannot connect to the Dask scheduler" in capsys.readouterr().err
 
@@ -239,3 +278,18 @@ def test_mavlink_run_matches_in_process(tmp_path):
         assert over_mav.axes[axis][0] == pytest.approx(local.axes[axis][0], rel=0.05, abs=1e-6)
     assert over_mav.inputs["U1"][1] == pytest.approx(local.inputs["U1"][1], rel=0.05)
     assert all(math.isnan(v) for v in over_mav.dist_peak)  # not visible over the wire
+
+
+def test_results_page_blocks_are_regenerated_text_outside_kept(tmp_path):
+    page = tmp_path / "results.md"
+    page.write_text(
+        "# hand-written intro\n<!-- generated:winners -->\nold\n<!-- /generated:winners -->\n"
+        "discussion stays\n<!-- generated:claims -->\n<!-- /generated:claims -->\n"
+    )
+    agg = compare_tables.aggregate([_result("lumped", "smc", 0, 2.0), _result("lumped", "asmc", 0, 1.0)])
+    missing = compare.update_page(page, compare.page_blocks(agg, "Command: `x`"))
+    text = page.read_text()
+    assert "old" not in text and "| lumped | ASMC (0.5) |" in text
+    assert text.startswith("# hand-written intro") and "discussion stays" in text
+    assert "Thesis claim" in text
+    assert set(missing) == {"command", "thesis-lumped"}

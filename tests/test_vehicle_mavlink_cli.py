@@ -60,6 +60,13 @@ def test_bad_flags(args):
     assert r.returncode == 2 and "Traceback" not in r.stderr and "error:" in r.stderr.splitlines()[-1]
 
 
+def test_duration_exits_by_itself():
+    t0 = time.monotonic()
+    r = run_cli("--out", f"udp:127.0.0.1:{free_udp_port()}", "--lockstep", "--duration", "0.5", "--quiet")
+    assert r.returncode == 0 and r.stderr == "" and time.monotonic() - t0 < 20
+    assert exit_counters(r.stdout)["rejected_total"] == 0 and len(r.stdout.splitlines()) == 1
+
+
 def test_sigterm_exits_cleanly_with_counters():
     port = free_udp_port()
     env = dict(os.environ, PYTHONPATH=str(REPO))

@@ -53,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
     import matplotlib.pyplot as plt
 
     gains = {m: load_gains(m) for m in METHODS}
-    fig, axes = plt.subplots(6, 4, figsize=(15, 20))
+    fig, axes = plt.subplots(6, 4, figsize=(14, 19), constrained_layout=True)
     print(f"{'channel':8s} " + " ".join(f"{'RMS ' + m + '-law':>12s}" for m in METHODS))
     for i, ch in enumerate(CHANNELS):
         cd = ds.channels[ch]

@@ -4,10 +4,11 @@
 
 Flies the ``thesis`` trajectory in-process (digital preset, 250 Hz, physics 1e-4 s, the thesis's
 lumped disturbance, seed 0) with ASMC (adaptive law "tracking") and the four network controllers
-(abpsmc, almsmc, arbfsmc, arbfsmc-online, shipped weights).  Writes ``gains_in_flight.png``
-(k_1..k_6 against time, one panel per channel, all controllers) and ``gains_in_flight.json``
-(per controller: RMS and max position error per axis [m], RMS attitude error [rad], mean k per
-channel), and prints the table.
+(abpsmc, almsmc, arbfsmc, arbfsmc-online, shipped weights), plus "abpsmc-adam" (abpsmc with the
+Adam-trained variant ``gains/weights/variants/bp_adam/bp.npz``) when that file exists.
+Writes ``gains_in_flight.png`` (k_1..k_6 against time, one panel per channel, all controllers)
+and ``gains_in_flight.json`` (per controller: RMS and max position error per axis [m], RMS
+channel error e of all six channels, mean k per channel), and prints the table.
 """
 
 from __future__ import annotations
@@ -25,17 +26,23 @@ from quadlink.reference import make_reference
 from sim_vehicle.params import SimConfig
 
 CONTROLLERS = ("asmc", "abpsmc", "almsmc", "arbfsmc", "arbfsmc-online")
+#: the documented Adam-trained BP variant, flown as "abpsmc-adam" when its weights exist
+BP_ADAM = Path(__file__).resolve().parents[1] / "weights" / "variants" / "bp_adam" / "bp.npz"
 UNITS = ("m/s²", "m/s²", "m/s²", "rad/s²", "rad/s²", "rad/s²")
 
 
 def fly_all(duration: float, dist_scale: float, seed: int) -> dict[str, object]:
     ref = make_reference("thesis")
     recs = {}
-    for c in CONTROLLERS:
+    runs = [(c, c, {"law": "tracking"} if c == "asmc" else None) for c in CONTROLLERS]
+    if BP_ADAM.is_file():
+        runs.insert(2, ("abpsmc-adam", "abpsmc", {"weights": str(BP_ADAM)}))
+    for label, c, kw in runs:
         dist = "thesis" if dist_scale > 0 else "none"
         cfg = SimConfig(disturbance=dist, disturbance_scale=max(dist_scale, 1e-9), seed=seed)
-        kw = {"law": "tracking"} if c == "asmc" else None
-        recs[c] = simulate(c, ref, sim_config=cfg, duration=duration, controller_kw=kw, log_disturbance=False)
+        recs[label] = simulate(
+            c, ref, sim_config=cfg, duration=duration, controller_kw=kw, log_disturbance=False
+        )
     return recs
 
 
@@ -94,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
         + " ".join(f"{h:>8s}" for h in ("RMS x", "RMS y", "RMS z", "max x", "max y", "max z"))
         + "  [m]"
     )
-    for c in CONTROLLERS:
+    for c in recs:
         s = res[c]
         print(f"{c:16s} " + " ".join(f"{v:8.4f}" for v in s["rms_pos_err_xyz"] + s["max_pos_err_xyz"]))
     print(f"wrote {png} and {args.out / 'gains_in_flight.json'}")

@@ -5,6 +5,7 @@
 Blocks and their sources (each produced by the command named in the block):
 
 * ``report``   ← gains/weights/report.md          (``quadlink train ...``, command inside)
+* ``bpadam``   ← gains/weights/variants/bp_adam/report.md (the Adam BP variant, command inside)
 * ``flight``   ← docs/figures/gains_in_flight.json (``python -m gains.experiments.gains_in_flight``)
 * ``bpconv``   ← docs/figures/bp_convergence.json  (``python -m gains.experiments.bp_convergence``)
 * ``bench``    ← docs/figures/bench_nets.json      (``python -m gains.bench_nets --json > ...``)
@@ -31,6 +32,14 @@ def _report() -> str:
     return "Source: `gains/weights/report.md` (written by the training run).\n" + text.replace(
         "\n## ", "\n#### "
     )
+
+
+def _bpadam() -> str:
+    p = ROOT / "gains" / "weights" / "variants" / "bp_adam" / "report.md"
+    if not p.is_file():
+        return "_variant not trained._"
+    text = p.read_text().split("\n", 2)[-1]
+    return "Source: `gains/weights/variants/bp_adam/report.md`.\n" + text.replace("\n## ", "\n#### ")
 
 
 def _flight() -> str:
@@ -100,7 +109,7 @@ def _bench() -> str:
     return "\n".join(lines)
 
 
-BLOCKS = {"report": _report, "flight": _flight, "bpconv": _bpconv, "bench": _bench}
+BLOCKS = {"report": _report, "bpadam": _bpadam, "flight": _flight, "bpconv": _bpconv, "bench": _bench}
 
 
 def main(argv: list[str] | None = None) -> int:
