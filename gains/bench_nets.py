@@ -124,8 +124,12 @@ def _bench_training(n: int) -> dict[str, Any]:
     y = np.tanh(2 * X[:, 0]) * np.cos(X[:, 1]) + 0.1 * rng.standard_normal(n)
     Xv, yv = X[: n // 5], y[: n // 5]
     res: dict[str, Any] = {"n_train": n, "threads": torch.get_num_threads()}
-    _, log = train_bp(X, y, Xv, yv, BPConfig(max_epochs=5, max_fail=100), seed=0)
-    res["bp_epoch_s"] = log.seconds / log.epochs
+    _, log = train_bp(X, y, Xv, yv, BPConfig(max_epochs=5, max_fail=100, optimizer="gd"), seed=0)
+    res["bp_epoch_s"] = log.seconds / log.epochs  # full-batch GD
+    sgd = BPConfig(max_epochs=1, max_fail=100, optimizer="sgd")
+    _, log = train_bp(X, y, Xv, yv, sgd, seed=0)
+    res["bp_sgd_epoch_s"] = log.seconds / log.epochs  # the shipped trainer: mini-batch SGD
+    res["bp_sgd_batch"] = sgd.batch_size
     _, log = train_lm(X, y, Xv, yv, LMConfig(max_epochs=3, max_fail=100), seed=0)
     res["lm_epoch_s"] = log.seconds / max(log.epochs, 1)
     res["lm_solves_per_epoch"] = float(log.extra["solves"]) / max(log.epochs, 1)

@@ -15,7 +15,7 @@ documented Adam variant (same network, Adam with the given lr, mini-batches).  N
 silently: the log records the optimizer and batch size.
 
 Backpropagation is written out (forward pass keeping the layer outputs, then the deltas layer by
-layer, Eq. 5.5) instead of autograd: for 2-16-16-1 on mini-batches of 64 the per-step cost is
+layer, Eq. 5.5) instead of autograd: for 2-16-16-1 on mini-batches of 32 the per-step cost is
 dominated by per-operation overhead, and the explicit form needs about a third of autograd's time.
 ``tests/test_gains_training.py`` checks it against ``torch.autograd``.
 """
@@ -46,7 +46,7 @@ class BPConfig:
     min_grad: float = 1e-6
     max_fail: int = 6
     optimizer: str = "sgd"
-    batch_size: int = 64
+    batch_size: int = 32
 
 
 def init_mlp(sizes: tuple[int, ...], seed: int, dtype: torch.dtype) -> list[torch.Tensor]:

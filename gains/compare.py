@@ -31,7 +31,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from gains import compare_tables as tables
-from gains.compare_report import claims_markdown
+from gains.compare_report import claims_markdown, findings_markdown
 from gains.scenarios import QUICK_SCENARIOS, SCENARIO_NAMES, SCENARIOS, get_scenarios
 from gains.sweep import ProgressBar, RunResult, RunSpec, make_executor, run_sweep
 from quadlink.control.params import PRESET_NAMES, get_preset
@@ -302,6 +302,7 @@ def summary_markdown(
                 "are comparable, the absolute values depend on the trajectory details and the simulator.",
                 tables.tracking_ratio_table(agg[sc], thesis=True),
             ]
+    lines += ["## Key findings", findings_markdown(agg, results)]
     lines += ["## The thesis's claims, checked here", claims_markdown(agg)]
     lines += ["## Failed runs", tables.failures_table(results)]
     lines += [
@@ -330,10 +331,14 @@ def update_page(path: Path, blocks: dict[str, str]) -> list[str]:
     return missing
 
 
-def page_blocks(agg: dict[str, dict[str, tables.Cell]], summary_head: str) -> dict[str, str]:
-    """The generated parts of docs/results.md: command and settings, winners, thesis beside ours, claims."""
+def page_blocks(
+    agg: dict[str, dict[str, tables.Cell]], summary_head: str, results: list[RunResult] | None = None
+) -> dict[str, str]:
+    """The generated parts of docs/results.md: command and settings, key findings, winners, thesis
+    beside ours, claims."""
     blocks = {
         "command": summary_head,
+        "findings": findings_markdown(agg, results or []),
         "winners": tables.winners_table(agg),
         "claims": claims_markdown(agg),
     }
@@ -422,7 +427,7 @@ def main(argv: list[str] | None = None) -> int:
             .strip()
         )
         try:
-            missing_blocks = update_page(page, page_blocks(agg, head))
+            missing_blocks = update_page(page, page_blocks(agg, head, results))
         except OSError as exc:
             print(f"quadlink compare: error: cannot update {page}: {exc.strerror or exc}", file=sys.stderr)
             return 1

@@ -8,6 +8,7 @@ scenarios it holds.  Controllers with a failed run in a scenario count as "does 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -18,10 +19,11 @@ THESIS_SET = ("smc", "abpsmc", "almsmc", "arbfsmc")
 
 
 def _iae(cells: dict[str, Cell], c: str, axis: str) -> float | None:
+    """Mean IAE; ∞ when the controller failed a run there (worse than anything); None if not flown."""
     cell = cells.get(c)
-    if cell is None or not cell.complete:
+    if cell is None:
         return None
-    return cell.axes[axis]["IAE"].mean
+    return cell.axes[axis]["IAE"].mean if cell.complete else math.inf
 
 
 def _thesis_iae(c: str, axis: str) -> float:
@@ -108,6 +110,8 @@ def _verdict(where_yes: list[str], where_no: list[str], unknown: list[str]) -> s
         text += f" ({', '.join(where_yes)})"
     if where_no:
         text += f"; not in {', '.join(where_no)}"
+    if unknown:
+        text += f"; not checkable in {', '.join(unknown)} (controllers not flown)"
     return text
 
 
@@ -150,3 +154,59 @@ def claims_markdown(agg: dict[str, dict[str, Cell]]) -> str:
         " with a failed run in a scenario makes the claim fail there. ASMC and ARBFSMC-online are extra"
         " controllers of this project and are not part of the claims.\n"
     )
+
+
+def _count(winners: dict[str, str | None]) -> str:
+    """ "SMC 8 (nominal, ...), ASMC 2 (...)" from scenario → winner."""
+    by: dict[str, list[str]] = {}
+    for sc, c in winners.items():
+        by.setdefault(LABELS.get(c, c) if c else "none (all failed)", []).append(sc)
+    ranked = sorted(by.items(), key=lambda kv: -len(kv[1]))
+    return "; ".join(f"{name} in {len(scs)} ({', '.join(scs)})" for name, scs in ranked)
+
+
+def findings_markdown(agg: dict[str, dict[str, Cell]], results: list) -> str:
+    """The key sentences of the results page, written from the data (a bullet list)."""
+    from gains.compare_tables import winners
+
+    n = len(agg)
+    lines = []
+    for kind, what in (
+        ("tracking", "Best tracking score (IAE over x, y, z, yaw)"),
+        ("effort", "Lowest effort score (∫U² over U1..U4)"),
+        ("chattering", "Lowest chattering score (Σ|ΔU| over U1..U4)"),
+    ):
+        lines.append(
+            f"* {what}, of {n} scenarios: {_count({sc: winners(c)[kind] for sc, c in agg.items()})}."
+        )
+    adaptive = [
+        c
+        for c in ("asmc", "abpsmc", "almsmc", "arbfsmc", "arbfsmc-online")
+        if any(c in v for v in agg.values())
+    ]
+    best = {}
+    for sc, cells in agg.items():
+        s = scores(cells)
+        cand = {c: s[c]["tracking"] for c in adaptive if c in s and s[c]["tracking"] == s[c]["tracking"]}
+        best[sc] = min(cand, key=cand.__getitem__) if cand else None
+    if adaptive:
+        lines.append(f"* Best tracking among the adaptive controllers (all but SMC): {_count(best)}.")
+    for c in NN:
+        below = [sc for sc, cells in agg.items() if c in cells and scores(cells)[c]["effort"] < 1.0]
+        if any(c in cells for cells in agg.values()):
+            lines.append(
+                f"* {LABELS[c]} needs less effort than SMC (effort score < 1) in {len(below)} of {n} "
+                "scenarios."
+            )
+    failed = [r for r in results if not r.ok]
+    if failed:
+        by: dict[tuple[str, str], list[str]] = {}
+        for r in failed:
+            by.setdefault((r.spec.scenario, LABELS.get(r.spec.controller, r.spec.controller)), []).append(
+                str(r.spec.seed)
+            )
+        text = "; ".join(f"{c} in {sc} (seed {', '.join(s)})" for (sc, c), s in by.items())
+        lines.append(f"* {len(failed)} of {len(results)} runs failed (diverged): {text}.")
+    else:
+        lines.append(f"* None of the {len(results)} runs failed.")
+    return "\n".join(lines) + "\n"

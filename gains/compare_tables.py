@@ -98,7 +98,8 @@ class Stat:
         if a.size == 0:
             nan = float("nan")
             return cls(nan, nan, nan, nan, 0)
-        std = float(np.std(a, ddof=1)) if a.size > 1 else 0.0
+        # identical values (a deterministic axis of a seeded scenario) have exactly zero spread
+        std = float(np.std(a, ddof=1)) if a.size > 1 and np.ptp(a) > 0 else 0.0
         return cls(float(np.mean(a)), std, float(np.min(a)), float(np.max(a)), int(a.size))
 
 

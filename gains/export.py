@@ -105,7 +105,8 @@ def write_report(out_dir: Path, report: dict[str, Any]) -> None:
     lines = [
         "# Training report",
         "",
-        f"Command: `{report.get('command', '')}`",
+        "Each method's section names the command that produced its weights (methods can be retrained "
+        f"separately). Last command: `{report.get('command', '')}`",
         "",
         f"Data: {report['dataset'].get('summary', '')}",
         "",
@@ -121,6 +122,13 @@ def write_report(out_dir: Path, report: dict[str, Any]) -> None:
     ]
     for method, res in report["methods"].items():
         lines += [f"## {method}: {res.get('description', '')}", ""]
+        if res.get("command"):
+            opts = res.get("options", {})
+            lines += [
+                f"Command: `{res['command']}` (max epochs {opts.get('epochs')}, "
+                f"max attempts {opts.get('max_attempts')}, seed {opts.get('seed')})",
+                "",
+            ]
         lines.append(
             "| channel | epochs | stop | time [s] | attempts | MSE train | MSE val | MSE test | "
             "RMSE test | NMSE test | binned ref. | pass |"

@@ -256,7 +256,11 @@ def make_executor(jobs: int = 2, dask_address: str | None = None) -> Iterator[Ex
     with ProcessPoolExecutor(
         max_workers=max(1, int(jobs)), mp_context=mp.get_context("spawn"), initializer=_limit_threads
     ) as pool:
-        yield pool
+        try:
+            yield pool
+        except BaseException:  # Ctrl-C or an error: drop the queued runs, wait only for the running ones
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
 
 
 class ProgressBar:

@@ -1,7 +1,8 @@
 """``quadlink train``: regenerate the data set and train/export the network gains (thesis Fig. 1.2).
 
     quadlink train --method bp|lm|rbf|all [--samples N] [--seed S] [--out DIR] [--quick]
-                   [--data FILE] [--source inprocess|synthetic] [--workers W] [--bp-optimizer gd|adam]
+                   [--data FILE] [--source inprocess|synthetic] [--workers W]
+                   [--bp-optimizer sgd|gd|adam] [--bp-batch B]
                    [--nmse-threshold X] [--max-attempts A] [--no-progress]
 
 For each method and channel: train, measure MSE/RMSE/NMSE on train/val/test (in k units, after the
@@ -32,11 +33,16 @@ from quadlink.control.networks import CHANNELS, MLP, RBF, NetworkGain
 DEFAULT_OUT = Path(__file__).resolve().parent / "weights"
 DEFAULT_DATA = Path(__file__).resolve().parent / "data" / "dataset.npz"  # not shipped (gains/data/.gitignore)
 DESCRIPTIONS = {
-    "bp": "ABPSMC, 2-16-16-1 tanh, backpropagation gradient descent",
+    "bp": "ABPSMC, 2-16-16-1 tanh, backpropagation gradient descent (Eq. 5.6)",
     "lm": "ALMSMC, 2-16-1 tanh, Levenberg-Marquardt (Eq. 5.26)",
     "rbf": "ARBFSMC, Gaussian RBF on a grid, least-squares output weights",
 }
 CHECK_N = 1000  # samples per channel in the shipped check split
+BP_OPTIMIZER_NOTES = {
+    "sgd": lambda b: f"plain mini-batch SGD, lr 0.001, batch {b}, shuffled each epoch, no momentum",
+    "gd": lambda b: "plain full-batch gradient descent, lr 0.001 (one step per epoch)",
+    "adam": lambda b: f"Adam, lr 0.001, batch {b} (variant, not the thesis's optimizer)",
+}
 
 
 class UsageError(ValueError):
@@ -60,7 +66,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="small run: 20000 samples, 100 epochs")
     p.add_argument("--epochs", type=int, default=None, help="max epochs (default 1000; --quick 100)")
     p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--bp-optimizer", choices=("gd", "adam"), default="gd")
+    p.add_argument(
+        "--bp-optimizer",
+        choices=("sgd", "gd", "adam"),
+        default="sgd",
+        help="sgd: plain mini-batch SGD (default, thesis); gd: full batch; adam: variant",
+    )
+    p.add_argument("--bp-batch", type=int, default=32, help="BP mini-batch size for sgd/adam (default 32)")
     p.add_argument("--nmse-threshold", type=float, default=0.5)
     p.add_argument("--max-attempts", type=int, default=3)
     p.add_argument("--flight-duration", type=float, default=None, help="seconds per data flight")
@@ -78,6 +90,23 @@ def _predictor(kind: str, net: Any, norm: Normalisation) -> NetworkGain:
     else:
         model = MLP(tuple(net[0::2]), tuple(net[1::2]))
     return NetworkGain(model, norm)
+
+
+def _epoch_printer(method: str, channel: str, opts: dict[str, Any]) -> Any:
+    """A progress line on stderr every 10 epochs (workers print independently), or None."""
+    if not opts.get("progress", False):
+        return None
+
+    def show(epoch: int, train_mse: float, val_mse: float) -> None:
+        if epoch % 10 == 0:
+            print(
+                f"    {method} {channel:>5}: epoch {epoch}, normalised MSE train {train_mse:.4g} "
+                f"val {val_mse:.4g}",
+                file=sys.stderr,
+                flush=True,
+            )
+
+    return show
 
 
 def train_channel(job: tuple[str, ChannelData, dict[str, Any]]) -> dict[str, Any]:
@@ -98,12 +127,19 @@ def train_channel(job: tuple[str, ChannelData, dict[str, Any]]) -> dict[str, Any
         if method == "bp":
             from gains.bp import BPConfig, train_bp
 
-            cfg = BPConfig(max_epochs=opts["epochs"], optimizer=opts["bp_optimizer"])
-            net, log = train_bp(Xtr, ytr, Xva, yva, cfg, seed)
+            cfg = BPConfig(
+                max_epochs=opts["epochs"], optimizer=opts["bp_optimizer"], batch_size=opts["bp_batch"]
+            )
+            net, log = train_bp(
+                Xtr, ytr, Xva, yva, cfg, seed, on_epoch=_epoch_printer(method, cd.channel, opts)
+            )
         elif method == "lm":
             from gains.lm import LMConfig, train_lm
 
-            net, log = train_lm(Xtr, ytr, Xva, yva, LMConfig(max_epochs=opts["epochs"]), seed)
+            lm_cfg = LMConfig(max_epochs=opts["epochs"])
+            net, log = train_lm(
+                Xtr, ytr, Xva, yva, lm_cfg, seed, on_epoch=_epoch_printer(method, cd.channel, opts)
+            )
         else:
             from gains.rbf import RBFConfig, train_rbf
 
@@ -249,8 +285,18 @@ def _main(args: argparse.Namespace, argv: list[str] | None) -> int:
     progress = not args.no_progress
     samples = args.samples if args.samples is not None else (20000 if args.quick else 1_000_000)
     epochs = args.epochs if args.epochs is not None else (100 if args.quick else 1000)
-    if samples < 20 or epochs < 1 or args.workers < 1 or args.max_attempts < 1 or not args.nmse_threshold > 0:
-        raise UsageError("--samples >= 20, --epochs >= 1, --workers >= 1, --max-attempts >= 1, threshold > 0")
+    if (
+        samples < 20
+        or epochs < 1
+        or args.workers < 1
+        or args.max_attempts < 1
+        or args.bp_batch < 1
+        or not args.nmse_threshold > 0
+    ):
+        raise UsageError(
+            "--samples >= 20, --epochs >= 1, --workers >= 1, --max-attempts >= 1, --bp-batch >= 1, "
+            "threshold > 0"
+        )
     # --quick never overwrites the shipped weights unless --out says so
     out: Path = args.out or (DEFAULT_DATA.parent / "quick" if args.quick else DEFAULT_OUT)
     if args.data_out is None:
@@ -278,9 +324,11 @@ def _main(args: argparse.Namespace, argv: list[str] | None) -> int:
         "epochs": epochs,
         "seed": args.seed,
         "bp_optimizer": args.bp_optimizer,
+        "bp_batch": args.bp_batch,
         "nmse_threshold": args.nmse_threshold,
         "max_attempts": args.max_attempts,
         "workers": args.workers,
+        "progress": progress,
     }
     report_path = out / "report.json"
     report: dict[str, Any] = {"methods": {}}
@@ -288,6 +336,9 @@ def _main(args: argparse.Namespace, argv: list[str] | None) -> int:
         import json
 
         report = json.loads(report_path.read_text())  # keep the other methods' sections
+        for sec in report.get("methods", {}).values():  # older reports: one command for all
+            sec.setdefault("command", report.get("command", ""))
+            sec.setdefault("options", report.get("options", {}))
     small_cfg = small_check_config(int(data.meta["config"]["seed"]), data.meta["config"]["source"])
     small = ds_mod.generate(small_cfg, progress=False)
     check_split = {ch: data.channels[ch].split("test") for ch in CHANNELS}
@@ -311,10 +362,14 @@ def _main(args: argparse.Namespace, argv: list[str] | None) -> int:
                 f"after {args.max_attempts if method != 'rbf' else 1} attempt(s); best attempt shipped"
             )
         if method == "bp":
-            notes.append(f"optimizer {args.bp_optimizer} (gd = plain full-batch gradient descent, lr 0.001)")
+            notes.append(
+                f"optimizer {args.bp_optimizer}: {BP_OPTIMIZER_NOTES[args.bp_optimizer](args.bp_batch)}"
+            )
         report["methods"][method] = {
             "description": DESCRIPTIONS[method]
             + (" (Adam variant)" if method == "bp" and args.bp_optimizer == "adam" else ""),
+            "command": command,
+            "options": opts,
             "channels": {r["channel"]: r["row"] for r in results},
             "notes": notes,
             "check_split_mse": check_metrics(out, method, check_ds),

@@ -292,4 +292,4 @@ def test_results_page_blocks_are_regenerated_text_outside_kept(tmp_path):
     assert "old" not in text and "| lumped | ASMC (0.5) |" in text
     assert text.startswith("# hand-written intro") and "discussion stays" in text
     assert "Thesis claim" in text
-    assert set(missing) == {"command", "thesis-lumped"}
+    assert set(missing) == {"command", "findings", "thesis-lumped"}

@@ -105,6 +105,23 @@ def test_report_metrics_are_consistent(report: dict) -> None:
             assert r["passed"] == (r["nmse_val"] <= report["nmse_threshold"]), (m, ch)
 
 
+def test_shipped_bp_is_the_minibatch_sgd_trainer_its_report_describes(report: dict) -> None:
+    """ABPSMC ships the thesis-faithful trainer (plain mini-batch SGD, α = 0.001), and its section
+    of the report records the command, the settings and the epochs each channel ran."""
+    sec = report["methods"]["bp"]
+    opts = sec["options"]
+    assert opts["bp_optimizer"] == "sgd" and "Adam" not in sec["description"]
+    assert sec["command"].startswith("quadlink train") and "--method bp" in sec["command"]
+    for ch, r in sec["channels"].items():
+        assert (r["optimizer"], r["lr"], r["batch_size"]) == ("sgd", 1e-3, opts["bp_batch"]), ch
+        assert 1 <= r["epochs"] <= opts["epochs"] and len(r["history_val"]) == r["epochs"], ch
+        assert r["stop_reason"] in ("max_epochs", "max_fail", "min_grad"), ch
+        assert r["steps"] == r["epochs"] * -(
+            -int(0.7 * report["dataset"]["config"]["samples"]) // r["batch_size"]
+        )
+        assert r["nmse_test"] < 1.0, f"{ch}: the shipped BP network is no better than the mean of k"
+
+
 @pytest.mark.parametrize("ctrl", ["abpsmc", "almsmc", "arbfsmc", "arbfsmc-online"])
 def test_network_controllers_fly_in_process_with_bounded_gains(ctrl: str) -> None:
     from gains.inprocess import simulate

@@ -57,12 +57,47 @@ def test_dataset_save_load_roundtrip(synth: dataset.Dataset, tmp_path) -> None:
     assert back.meta == json.loads(json.dumps(synth.meta))
 
 
-def test_bp_gradient_descent_lowers_the_loss(synth: dataset.Dataset) -> None:
+def test_bp_full_batch_gradient_descent_lowers_the_loss(synth: dataset.Dataset) -> None:
     Xtr, ytr, Xva, yva = _split(synth)
-    _, log = train_bp(Xtr, ytr, Xva, yva, BPConfig(max_epochs=40, max_fail=1000), seed=1)
-    assert log.epochs == 40
+    cfg = BPConfig(max_epochs=40, max_fail=1000, optimizer="gd")
+    _, log = train_bp(Xtr, ytr, Xva, yva, cfg, seed=1)
+    assert log.epochs == 40 == log.extra["steps"] and log.extra["batch_size"] == len(ytr)
     assert log.history_train[-1] < log.history_train[0]
     assert all(b <= a for a, b in zip(log.history_train, log.history_train[1:], strict=False))  # GD, small lr
+
+
+def test_bp_minibatch_sgd_lowers_the_loss_a_lot_and_is_seeded(synth: dataset.Dataset) -> None:
+    """The shipped ABPSMC trainer: plain SGD, α = 0.001, shuffled mini-batches of 32 (default)."""
+    Xtr, ytr, Xva, yva = _split(synth)
+    cfg = BPConfig(max_epochs=60, max_fail=1000)
+    assert (cfg.optimizer, cfg.lr, cfg.batch_size) == ("sgd", 1e-3, 32)
+    w, log = train_bp(Xtr, ytr, Xva, yva, cfg, seed=1)
+    assert log.extra["steps"] == 60 * -(-len(ytr) // 32)
+    assert min(log.history_val) < 0.5 * log.history_val[0]
+    w2, log2 = train_bp(Xtr, ytr, Xva, yva, cfg, seed=1)
+    assert log2.history_val == log.history_val  # same seed → same shuffles → same numbers
+    for a, b in zip(w, w2, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_bp_backpropagation_equals_autograd() -> None:
+    from gains.bp import init_mlp, loss_and_grad, mlp_forward
+
+    g = torch.Generator().manual_seed(3)
+    x, y = torch.rand(257, 2, generator=g, dtype=torch.float64) * 2 - 1, torch.rand(257, dtype=torch.float64)
+    params = [p.requires_grad_(True) for p in init_mlp((2, 16, 16, 1), 5, torch.float64)]
+    loss = torch.mean((mlp_forward(params, x) - y) ** 2)
+    ref = torch.autograd.grad(loss, params)
+    with torch.no_grad():
+        val, grads = loss_and_grad(params, x, y)
+    assert val == pytest.approx(float(loss), rel=1e-12)
+    for a, b in zip(grads, ref, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
+
+
+def test_bp_rejects_an_unknown_optimizer(synth: dataset.Dataset) -> None:
+    with pytest.raises(ValueError, match="unknown BP optimizer"):
+        train_bp(*_split(synth), BPConfig(optimizer="momentum"), seed=0)
 
 
 def test_bp_adam_variant_lowers_the_loss_a_lot(synth: dataset.Dataset) -> None:

@@ -1,15 +1,17 @@
-"""Can plain gradient descent with α = 0.001 (thesis 5.3) fit the gain in 1000 epochs?
+"""Which form of gradient descent with α = 0.001 (thesis 5.3) fits the gain: full batch or mini-batch?
 
     python -m gains.experiments.bp_convergence [--data gains/data/dataset.npz] [--n 70000]
-                                               [--channels x,z,phi] [--out docs/figures]
+                                               [--channels x,phi] [--epochs 1000] [--sgd-epochs 300]
+                                               [--out docs/figures]
 
-For each channel: the 2-16-16-1 network trained (a) as the thesis says — full-batch gradient
-descent, α = 0.001, 1000 epochs (validation early stopping off, so the whole curve shows) —
-(b) the documented Adam variant (α = 0.001, mini-batches of 4096, 100 epochs), and (c) LM
-(``gains.lm``, 100 epochs), on the first ``n`` training samples (full-batch GD's step is the mean
-gradient, so its curve per epoch does not depend on n beyond sampling noise).  Writes
-``bp_convergence.png`` (validation NMSE against epoch) and ``bp_convergence.json``; prints the
-final validation NMSE of each.
+For each channel, on the same first ``n`` training samples (and the full validation split), the
+2-16-16-1 network trained by (a) full-batch gradient descent, α = 0.001, ``--epochs`` epochs
+(one step per epoch, MATLAB ``traingd``), (b) plain mini-batch SGD, α = 0.001, batches of 32,
+no momentum, ``--sgd-epochs`` epochs (the shipped ABPSMC trainer), (c) Adam, α = 0.001, batches
+of 4096, 100 epochs (a variant), and (d) LM (``gains.lm``, 100 epochs) for reference.  Validation
+early stopping is off so the whole curves show.  Writes ``bp_convergence.png`` (validation NMSE
+against epoch) and ``bp_convergence.json``; prints the final validation NMSE, epochs, optimizer
+steps and time of each.
 """
 
 from __future__ import annotations
@@ -33,8 +35,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, default=DEFAULT_DATA)
     ap.add_argument("--n", type=int, default=70_000)
-    ap.add_argument("--channels", default="x,z,phi")
-    ap.add_argument("--epochs", type=int, default=1000)
+    ap.add_argument("--channels", default="x,phi")
+    ap.add_argument("--epochs", type=int, default=1000, help="full-batch GD epochs")
+    ap.add_argument("--sgd-epochs", type=int, default=300, help="mini-batch SGD epochs")
     ap.add_argument("--out", type=Path, default=Path("docs/figures"))
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
@@ -59,8 +62,18 @@ def main(argv: list[str] | None = None) -> int:
         var = float(np.var(yva))
         data = (Xtr, ytr, Xva, yva)
         runs = {
-            "GD α=0.001 (thesis)": (train_bp, BPConfig(max_epochs=args.epochs, max_fail=10**9)),
-            "Adam α=0.001 (variant)": (train_bp, BPConfig(max_epochs=100, optimizer="adam", max_fail=10**9)),
+            "full-batch GD α=0.001": (
+                train_bp,
+                BPConfig(max_epochs=args.epochs, optimizer="gd", max_fail=10**9),
+            ),
+            "mini-batch SGD α=0.001, batch 32 (shipped)": (
+                train_bp,
+                BPConfig(max_epochs=args.sgd_epochs, optimizer="sgd", batch_size=32, max_fail=10**9),
+            ),
+            "Adam α=0.001, batch 4096 (variant)": (
+                train_bp,
+                BPConfig(max_epochs=100, optimizer="adam", batch_size=4096, max_fail=10**9),
+            ),
             "LM 2-16-1": (train_lm, LMConfig(max_epochs=100, max_fail=10**9)),
         }
         res[ch] = {}
@@ -68,10 +81,17 @@ def main(argv: list[str] | None = None) -> int:
             _, log = fn(*data, cfg, seed=0)
             nmse = np.asarray(log.history_val) / var
             ax.semilogy(np.arange(1, len(nmse) + 1), nmse, label=label)
-            res[ch][label] = {"final_val_nmse": float(nmse[-1]), "epochs": log.epochs, "seconds": log.seconds}
+            steps = int(log.extra.get("steps", log.epochs))
+            res[ch][label] = {
+                "final_val_nmse": float(nmse[-1]),
+                "epochs": log.epochs,
+                "steps": steps,
+                "seconds": log.seconds,
+            }
             print(
-                f"{ch:6s} {label:24s} epochs {log.epochs:5d}  final val NMSE {nmse[-1]:.4f}  "
-                f"{log.seconds:.1f} s"
+                f"{ch:6s} {label:44s} epochs {log.epochs:5d}  steps {steps:8d}  "
+                f"final val NMSE {nmse[-1]:.4f}  {log.seconds:.1f} s",
+                flush=True,
             )
         ax.set_xscale("log")
         ax.set_xlabel("epoch")

@@ -5,7 +5,7 @@
 Blocks and their sources (each produced by the command named in the block):
 
 * ``report``   ← gains/weights/report.md          (``quadlink train ...``, command inside)
-* ``bpadam``   ← gains/weights/variants/bp_adam/report.md (the Adam BP variant, command inside)
+* ``bpadam``   ← gains/weights/variants/bp_adam/report.md (the Adam BP variant, if shipped)
 * ``flight``   ← docs/figures/gains_in_flight.json (``python -m gains.experiments.gains_in_flight``)
 * ``bpconv``   ← docs/figures/bp_convergence.json  (``python -m gains.experiments.bp_convergence``)
 * ``bench``    ← docs/figures/bench_nets.json      (``python -m gains.bench_nets --json > ...``)
@@ -73,13 +73,14 @@ def _bpconv() -> str:
     lines = [
         "Source: `python -m gains.experiments.bp_convergence` → `docs/figures/bp_convergence.json`.",
         "",
-        "| channel | method | epochs | final validation NMSE | time [s] |",
-        "|---|---|---|---|---|",
+        "| channel | method | epochs | optimizer steps | final validation NMSE | time [s] |",
+        "|---|---|---|---|---|---|",
     ]
     for ch, runs in d.items():
         for label, r in runs.items():
             lines.append(
-                f"| {ch} | {label} | {r['epochs']} | {r['final_val_nmse']:.4f} | {r['seconds']:.1f} |"
+                f"| {ch} | {label} | {r['epochs']} | {r.get('steps', r['epochs'])} | "
+                f"{r['final_val_nmse']:.4f} | {r['seconds']:.1f} |"
             )
     return "\n".join(lines)
 
@@ -100,9 +101,14 @@ def _bench() -> str:
     lines += ["", "| controller | one controller step [µs] |", "|---|---|"]
     lines += [f"| {n} | {v:.1f} |" for n, v in d["controller_step_us"].items()]
     if "bp_epoch_s" in d:
+        sgd = (
+            f"BP (mini-batch SGD, batch {d['bp_sgd_batch']}) {d['bp_sgd_epoch_s']:.3f} s/epoch, "
+            if "bp_sgd_epoch_s" in d
+            else ""
+        )
         lines += [
             "",
-            f"Training cost on {d['n_train']} samples, {d['threads']} thread: BP (full-batch GD) "
+            f"Training cost on {d['n_train']} samples, {d['threads']} thread: {sgd}BP (full-batch GD) "
             f"{d['bp_epoch_s']:.3f} s/epoch, LM {d['lm_epoch_s']:.3f} s/epoch "
             f"({d['lm_solves_per_epoch']:.1f} solves/epoch).",
         ]
