@@ -36,6 +36,8 @@ DIVERGE_TILT = math.radians(80.0)
 #: State columns (thesis order) and reference columns kept in the traces: x, y, z, ψ.
 _STATE_COLS = [0, 2, 4, 10]
 _REF_COLS = [0, 1, 2, 9]
+#: How long to wait for a Dask scheduler to answer.
+DASK_CONNECT_TIMEOUT = "5s"
 
 
 @dataclass(frozen=True)
@@ -245,7 +247,7 @@ def make_executor(jobs: int = 2, dask_address: str | None = None) -> Iterator[Ex
         except ModuleNotFoundError:
             raise RuntimeError("--dask needs the dask extra: pip install -e '.[dask]'") from None
         try:
-            client = Client(dask_address, timeout="5s")
+            client = Client(dask_address, timeout=DASK_CONNECT_TIMEOUT)
         except (OSError, TimeoutError) as exc:
             raise RuntimeError(f"cannot connect to the Dask scheduler at {dask_address}: {exc}") from None
         try:

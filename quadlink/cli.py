@@ -39,6 +39,16 @@ def _port(text: str) -> int:
     return v
 
 
+def _sysid(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a system id: {text!r}") from None
+    if not 1 <= v <= 255:
+        raise argparse.ArgumentTypeError(f"system id must be in 1..255, got {v}")
+    return v
+
+
 def _add_flight_options(p: argparse.ArgumentParser, ctrl_default: str | None) -> None:
     from quadlink.control import controller_names
 
@@ -81,7 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument("--traj", choices=REFERENCE_NAMES, default="thesis", help="reference trajectory")
     fly.add_argument("--udp", type=_port, default=14550, help="UDP port to listen on (default: 14550)")
     fly.add_argument("--host", default="0.0.0.0", help="address to bind (default: 0.0.0.0)")
-    fly.add_argument("--sysid", type=int, help="vehicle system id (default: the first heartbeat's)")
+    fly.add_argument("--sysid", type=_sysid, help="vehicle system id (default: the first heartbeat's)")
     fly.add_argument("--signing-key", metavar="KEY", help="MAVLink 2 signing: 64 hex digits or a passphrase")
     fly.add_argument("--log", metavar="DIR", help="write flight log (.npz, .tlog, PNGs, metrics) here")
     fly.add_argument("--lockstep", action="store_true", help="the vehicle is lockstep (default: detect)")
@@ -99,7 +109,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="mode numbers of the vehicle: sim-vehicle, PX4 (OFFBOARD) or ArduPilot (GUIDED_NOGPS); "
         "px4/ardupilot need --output attitude (docs/porting.md)",
     )
-    fly.add_argument("--no-land", action="store_true", help="do not land at the end (leave it hovering)")
+    fly.add_argument(
+        "--no-land",
+        action="store_true",
+        help="do not land at the end: switch the vehicle to its hold mode (sim-vehicle STANDBY, "
+        "PX4 AUTO.LOITER, ArduPilot LOITER), where it holds its position and yaw, armed",
+    )
 
     demo = sub.add_parser(
         "demo", help="start sim-vehicle --lockstep and fly the thesis trajectory (one command)"

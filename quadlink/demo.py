@@ -12,7 +12,6 @@ import socket
 import subprocess
 import sys
 import time
-from pathlib import Path
 from typing import Any
 
 from quadlink.fly import (
@@ -23,6 +22,7 @@ from quadlink.fly import (
     build_controller,
     fly,
     load_model,
+    prepare_log_dir,
 )
 
 #: The demo's controller.  ALMSMC (chapter 5, LM-trained network gains) when its weights ship with
@@ -82,9 +82,8 @@ def choose_controller(requested: str | None, preset: str, vehicle: str | None, o
 def demo(args: argparse.Namespace, out: Any = None) -> FlyResult:
     """Run the demo for parsed ``quadlink demo`` arguments; returns the flight's result."""
     out = out if out is not None else sys.stdout
-    log_dir = Path(args.log)
-    log_dir.mkdir(parents=True, exist_ok=True)
     try:
+        log_dir = prepare_log_dir(args.log)
         ctrl = choose_controller(args.ctrl, args.preset, args.vehicle, out)
     except FlightError as exc:
         return FlyResult(2, str(exc))

@@ -15,7 +15,12 @@ Sequence (``quadlink fly``), all over one :class:`~quadlink.link.MavlinkSession`
 6. land by handing over to the vehicle's LAND mode (custom mode 3), which descends at its own
    ``SIM_LAND_SPEED`` holding x/y and disarms on touchdown; in lockstep the companion keeps the
    vehicle's clock running with (ignored) setpoints until it reports disarmed.  If it is still armed
-   after the landing timeout, send a disarm.
+   after the landing timeout, send a disarm.  With ``--no-land`` hand over to the vehicle's hold
+   mode instead (sim-vehicle STANDBY: holds the position and yaw it has on entry, armed).
+
+The reference starts on the ground at the origin, so a flight starts only from a vehicle that
+reports itself landed (EXTENDED_SYS_STATE ``ON_GROUND``; without one, a disarmed HEARTBEAT); an
+airborne vehicle is refused before anything is sent to it.
 
 Ctrl-C, a lost vehicle (no fresh telemetry for ``lost_timeout``) or any link failure switch the vehicle
 to LAND (best effort), keep the log, and return a non-zero exit code.  Times are the vehicle's.
@@ -25,6 +30,7 @@ from __future__ import annotations
 
 import math
 import sys
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -50,6 +56,20 @@ EXIT_OK, EXIT_FLIGHT_ERROR, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 class FlightError(RuntimeError):
     """A user-facing, one-line failure of the flight (bad option value, vehicle problem)."""
+
+
+def prepare_log_dir(path: str | Path) -> Path:
+    """Create the log directory ``path`` (and parents) and check it is writable; :class:`FlightError`
+    with one line otherwise (``--log`` naming a file, a read-only place, ...)."""
+    d = Path(path)
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        probe = d / ".quadlink-write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise FlightError(f"cannot use log directory {d}: {exc.strerror or _one_line(exc)}") from None
+    return d
 
 
 @dataclass
@@ -173,14 +193,17 @@ def _check_discrete_stability(cfg: FlyConfig) -> None:
     gains = discrete_loop_gains(cfg.ctrl, cfg.preset, cfg.rate)
     if gains is None or cfg.allow_unstable:
         return
-    worst = max(range(6), key=lambda i: gains[i])
+    # With --output attitude the φ/θ/ψ laws do not run here (the vehicle's inner loop does).
+    channels = range(3) if cfg.output == "attitude" else range(6)
+    worst = max(channels, key=lambda i: gains[i])
     if gains[worst] >= 2.0:
         from quadlink.control.params import CHANNELS
 
+        advice = "a higher --rate" if cfg.preset == "digital" else "--preset digital"
         raise FlightError(
             f"preset {cfg.preset!r} with {cfg.ctrl} is unstable at {cfg.rate:g} Hz: T·(μ + k/ε) = "
             f"{gains[worst]:.3g} on channel {CHANNELS[worst]} (must be < 2, docs/thesis.md); "
-            "use --preset digital, or --allow-unstable to fly it anyway"
+            f"use {advice}, or --allow-unstable to fly it anyway"
         )
 
 
@@ -272,6 +295,8 @@ class Flight:
         self.modes = link.AUTOPILOTS.get(cfg.autopilot, link.AUTOPILOTS["sim"])
         self.model: NominalModel | None = None
         self.other_systems: set[int] = set()
+        #: Set once the flight starts commanding the vehicle (a stop then switches it to LAND).
+        self.commanding = False
 
     # ------------------------------------------------------------------ phases
     def _connect(self) -> None:
@@ -283,7 +308,10 @@ class Flight:
             except ValueError as exc:
                 raise FlightError(f"--signing-key: {exc}") from None
         tlog = Path(cfg.log_dir) / "flight.tlog" if cfg.log_dir else None
-        self.session = link.MavlinkSession(cfg.udp, cfg.host, sysid=cfg.sysid, signing_key=key, tlog=tlog)
+        try:
+            self.session = link.MavlinkSession(cfg.udp, cfg.host, sysid=cfg.sysid, signing_key=key, tlog=tlog)
+        except OSError as exc:  # the .tlog could not be opened
+            raise FlightError(f"cannot write {tlog}: {exc.strerror or _one_line(exc)}") from None
         self.status.say(f"listening on udp {cfg.host}:{cfg.udp}, waiting for a vehicle heartbeat ...")
         info = self.session.wait_heartbeat(cfg.timeout)
         self.status.say(
@@ -293,6 +321,7 @@ class Flight:
     def _prepare(self, model: NominalModel) -> None:
         cfg, s = self.cfg, self.session
         assert s is not None
+        self._check_landed()  # before anything is set on the vehicle
         scales = _read_scales(s) if cfg.output == "actuator" else None
         self.lockstep = True if cfg.lockstep else _detect_lockstep(s)
         if self.lockstep:
@@ -317,6 +346,22 @@ class Flight:
             f"output {cfg.output}"
         )
 
+    def _check_landed(self) -> None:
+        """Refuse an airborne vehicle: the reference starts on the ground at the origin, so flying it
+        from the air would command a descent to z = 0 (MAV_LANDED_STATE via EXTENDED_SYS_STATE; a
+        vehicle that does not report one must at least be disarmed)."""
+        s = self.session
+        assert s is not None
+        state = s.landed_state()
+        if state == link.mavlink.MAV_LANDED_STATE_ON_GROUND:
+            return
+        if state is None and not s.armed:
+            return
+        said = "no landed state, armed" if state is None else link.enum_name("MAV_LANDED_STATE", state)
+        raise FlightError(
+            f"vehicle is not on the ground ({said}); the trajectory starts from the ground — land it first"
+        )
+
     def _idle_ticks(self, seconds: float) -> None:
         """Stream idle setpoints for ``seconds`` of vehicle time (one per fresh observation)."""
         port = self.port
@@ -335,6 +380,7 @@ class Flight:
     def _start_offboard(self) -> None:
         s = self.session
         assert s is not None
+        self.commanding = True
         self._idle_ticks(PRESTREAM_S)
         tick = None if self.lockstep else self._tick
         modes = self.modes
@@ -398,10 +444,20 @@ class Flight:
             s.arm(False, tick=tick)
         self.status.say("landed, disarmed")
 
-    def _safe_stop(self, reason: str) -> None:
-        """Best effort: switch the vehicle to LAND (no exception escapes)."""
+    def _hold(self) -> None:
+        """``--no-land``: hand over to the vehicle's hold mode (sim-vehicle STANDBY holds position)."""
         s = self.session
-        if s is None or s.last_heartbeat is None:
+        assert s is not None
+        tick = None if self.lockstep else self._tick
+        hold = self.modes.hold
+        s.set_mode(*hold, what=f"{self.modes.decode(self._mode_value(hold))} mode", tick=tick)
+        self.status.say(f"{self.modes.decode(self._mode_value(hold))}: vehicle holds its position, armed")
+
+    def _safe_stop(self, reason: str) -> None:
+        """Best effort: switch the vehicle to LAND (no exception escapes) — only if this flight has
+        been commanding it (a vehicle refused before the setpoint stream is left alone)."""
+        s = self.session
+        if s is None or s.last_heartbeat is None or not self.commanding:
             return
         try:
             s.set_mode(*self.modes.land, what="LAND mode", timeout=0.2, retries=2)
@@ -422,13 +478,15 @@ class Flight:
             controller = build_controller(cfg.ctrl, model, cfg.preset)
             duration = float(cfg.duration if cfg.duration is not None else reference.duration)
             if cfg.log_dir:
-                Path(cfg.log_dir).mkdir(parents=True, exist_ok=True)
+                prepare_log_dir(cfg.log_dir)
             self._connect()
             self._prepare(model)
             self._start_offboard()
             self._fly(controller, reference, duration)
             if cfg.land:
                 self._land()
+            else:
+                self._hold()
         except KeyboardInterrupt:
             self.status.done()
             result = FlyResult(EXIT_INTERRUPTED, "interrupted (Ctrl-C)")
@@ -441,6 +499,10 @@ class Flight:
             self.status.done()
             result = FlyResult(EXIT_USAGE if isinstance(exc, FlightError) else EXIT_FLIGHT_ERROR, str(exc))
             self._safe_stop("stopped")
+        except OSError as exc:  # e.g. a socket or file error mid-flight: keep what was recorded
+            self.status.done()
+            result = FlyResult(EXIT_FLIGHT_ERROR, f"I/O error: {_one_line(exc)}")
+            self._safe_stop("stopped")
         finally:
             result.wall_time = time.perf_counter() - wall0
             result.record = self.record
@@ -451,6 +513,9 @@ class Flight:
                 result.bad_datagrams = self.session.bad_datagrams
                 self.other_systems = set(self.session.other_systems)
                 self.session.close()
+                tlog = self.session.tlog
+                if tlog is not None and tlog.error is not None:
+                    self.status.say(f"warning: {tlog.path} is incomplete: {_one_line(tlog.error)}")
         self._report(result)
         return result
 
@@ -462,7 +527,20 @@ class Flight:
             return
         try:
             table, files = write_flight_log(rec, self.cfg.log_dir, meta=self._meta(result))
-        except (OSError, ValueError) as exc:
+        except OSError as exc:
+            # Never lose a flight to a full disk or a vanished directory: write it somewhere else.
+            fallback = Path(tempfile.mkdtemp(prefix="quadlink-flight-"))
+            self.status.say(
+                f"warning: could not write the flight log to {self.cfg.log_dir}: {_one_line(exc)}; "
+                f"writing it to {fallback}"
+            )
+            try:
+                table, files = write_flight_log(rec, fallback)
+            except (OSError, ValueError) as exc2:
+                self.status.say(f"warning: could not write the flight log: {_one_line(exc2)}")
+                return
+            result.message += f" (log written to {fallback})"
+        except ValueError as exc:
             self.status.say(f"warning: could not write the flight log: {_one_line(exc)}")
             return
         result.table = table

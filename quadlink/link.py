@@ -15,6 +15,7 @@ clock is used only for timeouts (lost vehicle, heartbeat, command acknowledgemen
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import math
 import os
@@ -53,8 +54,9 @@ class AutopilotModes:
     """How one autopilot family numbers the two modes a flight needs (docs/porting.md).
 
     offboard, land: (param2, param3) of MAV_CMD_DO_SET_MODE (param1 = CUSTOM_MODE_ENABLED), i.e.
-    custom main mode and sub mode; arm_first: arm before switching into the offboard mode (PX4
-    releases before v1.14 refuse OFFBOARD while disarmed).  :meth:`decode` names a HEARTBEAT
+    custom main mode and sub mode; hold: the mode ``--no-land`` hands over to (hold position where it
+    is); arm_first: arm before switching into the offboard mode (PX4 releases before v1.14 refuse
+    OFFBOARD while disarmed).  :meth:`decode` names a HEARTBEAT
     custom_mode; :meth:`is_offboard` says whether it is the offboard mode.
     """
 
@@ -64,6 +66,7 @@ class AutopilotModes:
     arm_first: bool = False
     px4_packing: bool = False
     names: tuple[tuple[int, str], ...] = ()
+    hold: tuple[int, int] = (MODE_STANDBY, 0)
 
     def main_mode(self, custom_mode: int) -> tuple[int, int]:
         if self.px4_packing:  # PX4 px4_custom_mode: main mode in byte 2, sub mode in byte 3
@@ -81,13 +84,22 @@ class AutopilotModes:
 
 
 AUTOPILOTS: dict[str, AutopilotModes] = {
+    # sim-vehicle: STANDBY in the air holds the position and yaw it had on entry (docs/vehicle.md).
     "sim": AutopilotModes("sim", (MODE_OFFBOARD, 0), (MODE_LAND, 0), names=tuple(MODE_NAMES.items())),
-    # PX4: PX4_CUSTOM_MAIN_MODE_OFFBOARD = 6; AUTO (4) with sub mode AUTO_LAND (6).
+    # PX4: PX4_CUSTOM_MAIN_MODE_OFFBOARD = 6; AUTO (4) with sub mode AUTO_LAND (6) / AUTO_LOITER (3).
     "px4": AutopilotModes(
-        "px4", (6, 0), (4, 6), arm_first=True, px4_packing=True, names=((6, "OFFBOARD"), (4, "AUTO"))
+        "px4",
+        (6, 0),
+        (4, 6),
+        arm_first=True,
+        px4_packing=True,
+        names=((6, "OFFBOARD"), (4, "AUTO")),
+        hold=(4, 3),
     ),
-    # ArduPilot Copter: GUIDED_NOGPS = 20, LAND = 9.
-    "ardupilot": AutopilotModes("ardupilot", (20, 0), (9, 0), names=((20, "GUIDED_NOGPS"), (9, "LAND"))),
+    # ArduPilot Copter: GUIDED_NOGPS = 20, LAND = 9, LOITER = 5 (needs a position estimate).
+    "ardupilot": AutopilotModes(
+        "ardupilot", (20, 0), (9, 0), names=((20, "GUIDED_NOGPS"), (9, "LAND"), (5, "LOITER")), hold=(5, 0)
+    ),
 }
 
 #: SET_ATTITUDE_TARGET type_mask: ignore the three body rates (attitude + thrust only).
@@ -151,15 +163,24 @@ class TlogWriter:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._f: BinaryIO | None = open(self.path, "wb", buffering=1 << 16)  # noqa: SIM115
         self._stamp = struct.Struct(">Q")
+        #: The first write error (e.g. disk full); logging stops there, the flight does not.
+        self.error: OSError | None = None
 
     def write(self, raw: bytes | bytearray) -> None:
         if self._f is not None:
-            self._f.write(self._stamp.pack(int(time.time() * 1e6)) + bytes(raw))
+            try:
+                self._f.write(self._stamp.pack(int(time.time() * 1e6)) + bytes(raw))
+            except OSError as exc:
+                self.error = exc
+                self.close()
 
     def close(self) -> None:
         if self._f is not None:
-            self._f.close()
-            self._f = None
+            f, self._f = self._f, None
+            try:
+                f.close()
+            except OSError as exc:
+                self.error = self.error or exc
 
 
 class MavlinkSession:
@@ -214,6 +235,8 @@ class MavlinkSession:
         self.last_heartbeat: Any = None
         self.last_heartbeat_wall = 0.0
         self.statustext: list[str] = []
+        #: The latest EXTENDED_SYS_STATE (landed state), or None.
+        self.extended_sys_state: Any = None
         self._acks: dict[int, Any] = {}
         self._params: dict[str, float] = {}
         #: Called with every accepted message, whoever receives it (the port tracks telemetry with it).
@@ -276,6 +299,8 @@ class MavlinkSession:
         elif mtype == "PARAM_VALUE":
             name = m.param_id.rstrip("\x00") if isinstance(m.param_id, str) else str(m.param_id)
             self._params[name] = float(m.param_value)
+        elif mtype == "EXTENDED_SYS_STATE":
+            self.extended_sys_state = m
         elif mtype == "STATUSTEXT":
             self.statustext.append(str(m.text).rstrip("\x00"))
             del self.statustext[:-50]
@@ -364,14 +389,14 @@ class MavlinkSession:
                 ack = self._acks.get(command)
                 if ack is not None:
                     return int(ack.result)
-        raise CommandFailedError(f"vehicle did not acknowledge command {_enum_name('MAV_CMD', command)}")
+        raise CommandFailedError(f"vehicle did not acknowledge command {enum_name('MAV_CMD', command)}")
 
     def require(self, command: int, params: Iterable[float] = (), what: str = "", **kw: Any) -> None:
         """:meth:`command_long` that raises :class:`CommandFailedError` unless the result is ACCEPTED."""
         result = self.command_long(command, params, **kw)
         if result != mavlink.MAV_RESULT_ACCEPTED:
-            name = what or _enum_name("MAV_CMD", command)
-            raise CommandFailedError(f"vehicle rejected {name}: {_enum_name('MAV_RESULT', result)}")
+            name = what or enum_name("MAV_CMD", command)
+            raise CommandFailedError(f"vehicle rejected {name}: {enum_name('MAV_RESULT', result)}")
 
     def set_mode(self, custom_mode: int, sub_mode: int = 0, what: str = "", **kw: Any) -> None:
         """MAV_CMD_DO_SET_MODE: param1 = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param2 = custom (main)
@@ -433,6 +458,25 @@ class MavlinkSession:
                     return self._params[name]
         raise CommandFailedError(f"vehicle did not confirm parameter {name} = {value}")
 
+    def landed_state(self, timeout: float = 0.5) -> int | None:
+        """MAV_LANDED_STATE of the vehicle (EXTENDED_SYS_STATE, asked for with MAV_CMD_REQUEST_MESSAGE),
+        or ``None`` if it reports none within ``timeout`` [s] or says UNDEFINED."""
+        self.extended_sys_state = None
+        with contextlib.suppress(CommandFailedError):  # not supported: maybe it is streamed
+            self.command_long(
+                mavlink.MAV_CMD_REQUEST_MESSAGE,
+                (mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,),
+                timeout=timeout,
+                retries=2,
+            )
+        deadline = time.monotonic() + timeout
+        while self.extended_sys_state is None and (left := deadline - time.monotonic()) > 0:
+            self.receive(left)
+        m = self.extended_sys_state
+        if m is None or m.landed_state == mavlink.MAV_LANDED_STATE_UNDEFINED:
+            return None
+        return int(m.landed_state)
+
     @property
     def mode(self) -> int | None:
         """Custom mode of the latest HEARTBEAT (``None`` before one arrived)."""
@@ -462,7 +506,8 @@ class MavlinkSession:
         self.close()
 
 
-def _enum_name(enum: str, value: int) -> str:
+def enum_name(enum: str, value: int) -> str:
+    """The MAVLink name of ``value`` in enum ``enum`` (e.g. ``MAV_RESULT_DENIED``)."""
     entry = mavlink.enums.get(enum, {}).get(int(value))
     return entry.name if entry is not None else f"{enum} {value}"
 

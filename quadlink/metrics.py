@@ -4,6 +4,9 @@ Per axis x, y, z, yaw (error = actual − reference; yaw wrapped to [−π, π))
   IAE = ∫|e| dt,  ITAE = ∫ t·|e| dt,  RMSE = sqrt(mean e²).
 Per input U1..U4 (U1 taken about the hover thrust m·g, the others about 0):
   ∫U² dt,  ∫|U| dt,  chattering index TV = Σ|U[n+1] − U[n]| (total variation).
+With ``--output attitude`` (``rec.meta["output"] == "attitude"``) U2..U4 were never sent: the torques
+are computed by the vehicle's inner loop, so the table marks them n/a (the numbers in
+:class:`FlightMetrics` are then those of the companion's unused attitude laws, ``torques_sent`` False).
 Integrals use the rectangle rule with each sample held until the next one (zero-order hold, as the
 command is), the last sample held for the median period.
 """
@@ -14,10 +17,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from quadlink.frames import wrap_pi
 from quadlink.record import FlightRecord
 
 AXES: tuple[str, ...] = ("x", "y", "z", "yaw")
 INPUTS: tuple[str, ...] = ("U1", "U2", "U3", "U4")
+#: The table's (and plots') note for U2..U4 and the φ/θ/ψ gains of an --output attitude flight.
+INNER_LOOP_NOTE = "n/a: --output attitude, torques computed by the vehicle's inner loop"
 
 
 @dataclass(frozen=True)
@@ -41,6 +47,7 @@ class FlightMetrics:
     duration: float
     saturated_fraction: float
     held_steps: int
+    torques_sent: bool = True  # False with --output attitude: U2..U4 are the vehicle's own
 
 
 def _hold_dt(t: np.ndarray) -> np.ndarray:
@@ -59,7 +66,7 @@ def tracking_errors(rec: FlightRecord) -> np.ndarray:
     e[:, 0] = st[:, 0] - ref[:, 0]
     e[:, 1] = st[:, 2] - ref[:, 1]
     e[:, 2] = st[:, 4] - ref[:, 2]
-    e[:, 3] = (st[:, 10] - ref[:, 9] + np.pi) % (2 * np.pi) - np.pi
+    e[:, 3] = wrap_pi(st[:, 10] - ref[:, 9])  # elementwise on arrays
     return e
 
 
@@ -99,6 +106,7 @@ def compute_metrics(
         float(t[-1] - t[0] + dt[-1]),
         float(np.mean(rec.saturated[sel])),
         int(np.sum(rec.held[sel])),
+        torques_sent=rec.meta.get("output") != "attitude",
     )
 
 
@@ -114,10 +122,15 @@ def format_metrics(metrics: dict[str, FlightMetrics] | FlightMetrics, markdown: 
     ]
     rows_u = [
         [lbl, nm, f"{m.energy:.4g}", f"{m.effort:.4g}", f"{m.chattering:.4g}"]
+        if fm.torques_sent or nm == "U1"
+        else [lbl, nm, "n/a", "n/a", "n/a"]
         for lbl, fm in runs.items()
         for nm, m in fm.inputs.items()
     ]
-    return _table(head_a, rows_a, markdown) + "\n\n" + _table(head_u, rows_u, markdown)
+    text = _table(head_a, rows_a, markdown) + "\n\n" + _table(head_u, rows_u, markdown)
+    if not all(fm.torques_sent for fm in runs.values()):
+        text += "\n" + INNER_LOOP_NOTE
+    return text
 
 
 def _table(head: list[str], rows: list[list[str]], markdown: bool) -> str:

@@ -5,6 +5,9 @@
 * ``inputs.png``    U1 [N], U2, U3, U4 [N·m], Fig. 4.9-4.12;
 * ``gains.png``     each channel's modulation gain k_i(t) (the part the five controllers differ in).
 
+For an ``--output attitude`` flight (``meta["output"] == "attitude"``) U2..U4 and the φ/θ/ψ gains are
+marked n/a: the torques were computed by the vehicle's inner loop.
+
 All in the model frame (NWU, z up, as the thesis plots).  matplotlib is optional (``pip install
 '.[plot]'``): :func:`matplotlib_available` tells whether these can be drawn; nothing else in
 ``quadlink`` needs it.  Each function takes one record or a mapping label → record (overlaid).
@@ -48,6 +51,17 @@ def _title(recs: dict[str, Any]) -> str:
     return f"{', '.join(recs)}{' — ' + str(traj) if traj else ''}"
 
 
+def _inner_loop(r: Any) -> bool:
+    """True for an --output attitude flight: U2..U4 and the φ/θ/ψ laws were the vehicle's."""
+    return r.meta.get("output") == "attitude"
+
+
+def _mark_na(ax: Any) -> None:
+    from quadlink.metrics import INNER_LOOP_NOTE
+
+    ax.text(0.5, 0.5, INNER_LOOP_NOTE, transform=ax.transAxes, ha="center", va="center", fontsize=9)
+
+
 def plot_tracking(rec: Any, path: str | Path) -> Path:
     """x, y, z [m] and ψ [rad] against time: reference solid red, flights dotted (Fig. 4.4-4.7)."""
     plt = _pyplot()
@@ -87,14 +101,18 @@ def plot_path3d(rec: Any, path: str | Path) -> Path:
 
 
 def plot_inputs(rec: Any, path: str | Path) -> Path:
-    """Control inputs U1 [N] and U2, U3, U4 [N·m] against time (Fig. 4.9-4.12)."""
+    """Control inputs U1 [N] and U2, U3, U4 [N·m] against time (Fig. 4.9-4.12); U2..U4 of an
+    --output attitude flight are marked n/a (never sent)."""
     plt = _pyplot()
     recs = _records(rec)
     fig, axes = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
     labels = ("U1 [N]", "U2 [N·m]", "U3 [N·m]", "U4 [N·m]")
     for i, (ax, label) in enumerate(zip(axes, labels, strict=True)):
         for (name, r), style in zip(recs.items(), ("k-", "b-", "g-", "m-", "c-", "y-"), strict=False):
-            ax.plot(r.t, r.u[:, i], style, lw=0.8, label=name)
+            if i == 0 or not _inner_loop(r):
+                ax.plot(r.t, r.u[:, i], style, lw=0.8, label=name)
+        if i > 0 and any(_inner_loop(r) for r in recs.values()):
+            _mark_na(ax)
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
     axes[0].legend(loc="best", fontsize=8)
@@ -105,13 +123,17 @@ def plot_inputs(rec: Any, path: str | Path) -> Path:
 
 
 def plot_gains(rec: Any, path: str | Path) -> Path:
-    """Modulation gain k_i(t) of each channel x, y, z, φ, θ, ψ."""
+    """Modulation gain k_i(t) of each channel x, y, z, φ, θ, ψ (φ/θ/ψ of an --output attitude flight
+    marked n/a: those laws ran on the vehicle)."""
     plt = _pyplot()
     recs = _records(rec)
     fig, axes = plt.subplots(3, 2, figsize=(10, 8), sharex=True)
     for i, ax in enumerate(axes.T.ravel()):
         for (name, r), style in zip(recs.items(), ("k-", "b-", "g-", "m-", "c-", "y-"), strict=False):
-            ax.plot(r.t, r.gains[:, i], style, lw=0.8, label=name)
+            if i < 3 or not _inner_loop(r):
+                ax.plot(r.t, r.gains[:, i], style, lw=0.8, label=name)
+        if i >= 3 and any(_inner_loop(r) for r in recs.values()):
+            _mark_na(ax)
         ax.set_ylabel(f"k_{CHANNELS[i]}")
         ax.grid(True, alpha=0.3)
     axes[0, 0].legend(loc="best", fontsize=8)

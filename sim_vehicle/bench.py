@@ -7,8 +7,9 @@ simulate) on :class:`~sim_vehicle.dynamics.Vehicle` (numba) and
 disturbance on (lumped profile, mean wind, moderate Dryden turbulence, gusts) and one ``step()``
 call per 4 ms control period, timing only the ``step()`` calls, so the per-call Python overhead
 (validation, allocation, noise draws, dispatch) is included and the PD loop is not.  It prints
-physics steps per second of both (best of several repeats), their ratio, the real-time factor at
-dt = 1e-4 s (target ≥ 50), and the fraction of the flight spent airborne.
+physics steps per second of both (median of several repeats), their ratio, the real-time factor at
+dt = 1e-4 s (median, judged against the target ≥ 50; best and worst repeat also printed), and the
+fraction of the flight spent airborne.
 """
 
 from __future__ import annotations
@@ -76,11 +77,9 @@ def _fly(vehicle: Vehicle, sim_seconds: float) -> tuple[float, float]:
     return wall, airborne / calls
 
 
-def _best_rate(
-    vehicle: Vehicle, sim_seconds: float, repeats: int, dt: float
-) -> tuple[float, list[float], float]:
-    """Best physics steps/s over ``repeats`` consecutive flights of sim_seconds/repeats each;
-    also all rates and the airborne fraction over all of them."""
+def _rates(vehicle: Vehicle, sim_seconds: float, repeats: int, dt: float) -> tuple[list[float], float]:
+    """Physics steps/s of each of ``repeats`` consecutive flights of sim_seconds/repeats each, and
+    the airborne fraction over all of them."""
     chunk = sim_seconds / repeats
     steps = max(1, int(round(chunk / CONTROL_PERIOD))) * int(round(CONTROL_PERIOD / dt))  # as _fly
     rates, airborne = [], []
@@ -88,17 +87,18 @@ def _best_rate(
         wall, up = _fly(vehicle, chunk)
         rates.append(steps / wall)
         airborne.append(up)
-    return max(rates), rates, float(np.mean(airborne))
+    return rates, float(np.mean(airborne))
 
 
 def bench_physics(seconds: float = 20.0, python_seconds: float | None = None) -> dict:
     """Measure physics speed; ``seconds`` of simulated flight for the compiled path.
 
     The compiled vehicle flies ``seconds`` in 5 repeats, the interpreted baseline
-    ``python_seconds`` (default seconds/40, at least 0.6 s) in 3 repeats of the same script;
-    each side's rate is its best repeat (the ``timeit`` convention: the machine's other load only
-    ever slows a repeat down), all repeats are in the result.  Returns steps per second of both,
-    their ratio, the real-time factor at the physics step and the JIT warm-up time.
+    ``python_seconds`` (default seconds/40, at least 0.6 s) in 3 repeats of the same script.
+    Each side's rate is its *median* repeat (the target is judged on the median, so neither one
+    lucky repeat nor one repeat disturbed by the machine's other load decides it); best and worst
+    repeats and all rates are in the result too.  Returns steps per second of both, their ratio,
+    the real-time factor at the physics step (median, best, worst) and the JIT warm-up time.
     """
     py_seconds = max(0.6, seconds / 40.0) if python_seconds is None else python_seconds
     for name, value in (("seconds", seconds), ("python seconds", py_seconds)):
@@ -109,8 +109,9 @@ def bench_physics(seconds: float = 20.0, python_seconds: float | None = None) ->
     fast = Vehicle(params, config)
     warmup = time.perf_counter() - t0
     slow = PythonVehicle(params, config)
-    fast_rate, fast_all, fast_up = _best_rate(fast, seconds, 5, config.dt)
-    slow_rate, slow_all, _ = _best_rate(slow, py_seconds, 3, config.dt)
+    fast_all, fast_up = _rates(fast, seconds, 5, config.dt)
+    slow_all, _ = _rates(slow, py_seconds, 3, config.dt)
+    fast_rate, slow_rate = float(np.median(fast_all)), float(np.median(slow_all))
     rtf = fast_rate * config.dt
     return {
         "dt": config.dt,
@@ -118,6 +119,7 @@ def bench_physics(seconds: float = 20.0, python_seconds: float | None = None) ->
         "disturbances": "thesis lumped + 4 m/s mean wind + moderate Dryden + gusts",
         "compiled_sim_seconds": seconds,
         "python_sim_seconds": py_seconds,
+        "statistic": "median of repeats",
         "compiled_steps_per_s": fast_rate,
         "python_steps_per_s": slow_rate,
         "compiled_repeats_steps_per_s": fast_all,
@@ -125,6 +127,7 @@ def bench_physics(seconds: float = 20.0, python_seconds: float | None = None) ->
         "speedup": fast_rate / slow_rate,
         "us_per_step": 1e6 / fast_rate,
         "realtime_factor": rtf,
+        "realtime_factor_best_repeat": max(fast_all) * config.dt,
         "realtime_factor_worst_repeat": min(fast_all) * config.dt,
         "target_realtime_factor": TARGET_REALTIME_FACTOR,
         "meets_target": rtf >= TARGET_REALTIME_FACTOR,
@@ -149,15 +152,17 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"physics dt = {r['dt']:g} s, {r['control_period'] * 1e3:g} ms per step() call; {r['disturbances']}"
     )
+    n_fast, n_slow = len(r["compiled_repeats_steps_per_s"]), len(r["python_repeats_steps_per_s"])
+    print(f"medians of {n_fast} compiled and {n_slow} interpreted repeats:")
     print(f"compiled (numba) : {r['compiled_steps_per_s']:12,.0f} steps/s  ({r['us_per_step']:.2f} us/step)")
     print(f"plain Python     : {r['python_steps_per_s']:12,.0f} steps/s")
     print(f"ratio            : {r['speedup']:12.1f} x")
     verdict = "meets" if r["meets_target"] else "MISSES"
     target = r["target_realtime_factor"]
-    print(f"real-time factor : {r['realtime_factor']:12.1f} x  ({verdict} the >= {target:g} x target)")
+    print(f"real-time factor : {r['realtime_factor']:12.1f} x  median ({verdict} the >= {target:g} x target)")
     print(
-        f"  (best of {len(r['compiled_repeats_steps_per_s'])} repeats; worst repeat "
-        f"{r['realtime_factor_worst_repeat']:.1f} x)"
+        f"  best repeat {r['realtime_factor_best_repeat']:.1f} x, worst repeat "
+        f"{r['realtime_factor_worst_repeat']:.1f} x (the target is judged on the median)"
     )
     print(f"airborne         : {100 * r['airborne_fraction']:12.1f} % of the compiled flight")
     print(f"JIT warm-up (cached load or compile): {r['jit_warmup_s']:.2f} s")

@@ -14,7 +14,7 @@ import socket
 import sys
 from dataclasses import replace
 
-from sim_vehicle.params import ConfigError, SimConfig, VehicleParams, load_vehicle_file
+from sim_vehicle.params import ConfigError, SimConfig, VehicleParams, auto_omega_max, load_vehicle_file
 
 EXIT_USAGE = 2
 
@@ -161,10 +161,6 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _auto_omega_max(p: VehicleParams) -> float:
-    return math.sqrt(2.0) * math.sqrt(p.mass * p.mass_scale * p.g / (4.0 * p.b))
-
-
 def build_config(args: argparse.Namespace) -> tuple[VehicleParams, SimConfig]:
     """Vehicle file (if any) overridden by flags.  Raises ConfigError."""
     params, config = load_vehicle_file(args.vehicle) if args.vehicle else (VehicleParams(), SimConfig())
@@ -176,7 +172,7 @@ def build_config(args: argparse.Namespace) -> tuple[VehicleParams, SimConfig]:
     }
     pv = {k: v for k, v in pv.items() if v is not None}
     if pv:
-        if abs(params.omega_max - _auto_omega_max(params)) < 1e-9:
+        if abs(params.omega_max - auto_omega_max(params.mass, params.g, params.b)) < 1e-9:
             pv["omega_max"] = 0.0  # keep "automatic" Ω_max automatic after a mass change
         params = replace(params, **pv)
     sv = {

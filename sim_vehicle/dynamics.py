@@ -36,11 +36,10 @@ import numpy as np
 from numba import njit
 
 from sim_vehicle.disturbance import LUMPED_BIAS_TAU, TURB_COEF_LEN, WindModel, lumped_coefficients
+from sim_vehicle.frames import PHI, PHID, PSI, PSID, THETA, THETAD, XD, YD, ZD, X, Y, Z  # Eq. 3.38
 from sim_vehicle.mixer import Mixer
 from sim_vehicle.params import ConfigError, SimConfig, VehicleParams
 
-#: Indices into the 12-element model state (Eq. 3.38).
-X, XD, Y, YD, Z, ZD, PHI, PHID, THETA, THETAD, PSI, PSID = range(12)
 #: Layout of the kernel's output vector: lumped Δ (6), wind (3), held flag, derivative (16).
 OUT_DIST, OUT_WIND, OUT_HELD, OUT_DERIV = 0, 6, 9, 10
 OUT_LEN = 26

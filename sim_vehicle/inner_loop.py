@@ -24,8 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: Model-state indices (Eq. 3.38).
-X, XD, Y, YD, Z, ZD, PHI, PHID, THETA, THETAD, PSI, PSID = range(12)
+from sim_vehicle.frames import PHI, PHID, PSI, PSID, THETA, THETAD, XD, YD, ZD, X, Y, Z, wrap_pi
 
 
 @dataclass(frozen=True)
@@ -47,11 +46,6 @@ class HoldGains:
     kp_z: float = 2.0
     kd_z: float = 3.0
     tilt_max: float = 0.35
-
-
-def wrap_pi(angle: float) -> float:
-    """Wrap an angle [rad] into [−π, π)."""
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def attitude_torques(

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import numbers
 import tomllib
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -52,6 +52,12 @@ def _check_fields(obj: Any, nonneg: set[str] = frozenset(), positive: set[str] =
             raise ConfigError(f"{f.name} must be >= 0, got {v!r}")
 
 
+def auto_omega_max(mass: float, g: float, b: float) -> float:
+    """Default rotor speed limit [rad/s]: √2 × the hover speed of the *nominal* airframe, so full
+    thrust is 2 × nominal hover.  Extra payload (mass_scale > 1) does not buy stronger motors."""
+    return math.sqrt(2.0) * math.sqrt(mass * g / (4.0 * b))
+
+
 @dataclass(frozen=True)
 class VehicleParams:
     """True physical parameters of the simulated quadrotor (SI units; Table 4.1 defaults).
@@ -59,7 +65,8 @@ class VehicleParams:
     mass [kg]; g [m/s²]; Ix, Iy, Iz body inertias [kg·m²]; Ir rotor inertia [kg·m²];
     b thrust coefficient [N·s²] (F_i = b Ω_i², Eq. 3.6); d drag coefficient [N·m·s²]
     (M_i = d Ω_i², Eq. 3.23); l arm length [m] (X layout, Eq. 3.23);
-    omega_max rotor speed limit [rad/s] (0 → sqrt(2)·hover speed, i.e. full thrust ≈ 2 × hover);
+    omega_max rotor speed limit [rad/s] (0 → :func:`auto_omega_max`, full thrust = 2 × nominal hover);
+    full thrust 4·b·omega_max² must exceed the true weight unless ideal_actuators;
     motor_tau first-order motor lag time constant [s] (0 = off, as in the thesis);
     ideal_actuators: apply U1..U4 exactly as commanded, no rotor limits (the thesis's assumption);
     drag_coeff linear translational drag of the airframe against the air-relative velocity [N·s/m]
@@ -90,9 +97,32 @@ class VehicleParams:
             positive={"mass", "g", "Ix", "Iy", "Iz", "Ir", "b", "d", "l", "mass_scale", "inertia_scale"},
         )
         if self.omega_max == 0.0:
-            # Sized on the *nominal* airframe: extra payload (mass_scale > 1) does not buy stronger motors.
-            hover = math.sqrt(self.mass * self.g / (4.0 * self.b))
-            object.__setattr__(self, "omega_max", math.sqrt(2.0) * hover)
+            object.__setattr__(self, "omega_max", auto_omega_max(self.mass, self.g, self.b))
+        self._check_derived()
+
+    def _check_derived(self) -> None:
+        """Derived quantities must be finite and positive, and (unless ideal_actuators) full thrust
+        4·b·Ω_max² must exceed the true weight mass·mass_scale·g."""
+        full_thrust = 4.0 * self.b * self.omega_max * self.omega_max  # (not **: that raises on overflow)
+        weight = self.mass * self.mass_scale * self.g
+        derived = {
+            "omega_max": self.omega_max,
+            "full thrust 4*b*omega_max^2": full_thrust,
+            "true weight mass*mass_scale*g": weight,
+            "roll torque l*b*omega_max^2": self.l * full_thrust,
+            "yaw torque ratio d/b": self.d / self.b,
+            "true inertia Ix*inertia_scale": self.Ix * self.inertia_scale,
+            "true inertia Iy*inertia_scale": self.Iy * self.inertia_scale,
+            "true inertia Iz*inertia_scale": self.Iz * self.inertia_scale,
+        }
+        for name, v in derived.items():
+            if not (math.isfinite(v) and v > 0.0):
+                raise ConfigError(f"derived {name} = {v!r} is not finite and positive; check the parameters")
+        if not self.ideal_actuators and full_thrust <= weight:
+            raise ConfigError(
+                f"full thrust 4*b*omega_max^2 = {full_thrust:.4g} N does not exceed the true weight "
+                f"mass*mass_scale*g = {weight:.4g} N; raise omega_max or b, or set ideal_actuators"
+            )
 
     @property
     def true_mass(self) -> float:
@@ -175,6 +205,6 @@ def _build(cls: type, table: dict[str, Any], path: Path) -> Any:
     if unknown:
         raise ConfigError(f"vehicle file {path}: unknown keys {unknown}; known: {sorted(known)}")
     try:
-        return replace(cls(), **table)
+        return cls(**table)  # not replace(cls(), ...): an unset omega_max stays automatic
     except TypeError as exc:
         raise ConfigError(f"vehicle file {path}: {exc}") from None

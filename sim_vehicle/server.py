@@ -10,8 +10,9 @@ Clock.  Without ``--lockstep`` the physics follows the wall clock × ``speedup``
 1 ms simulated time (the inner attitude loop's period); telemetry is scheduled in simulated time.
 With ``--lockstep`` every accepted setpoint advances the physics by SIM_LOCKSTEP_DT and is answered
 at once by ATTITUDE, ATTITUDE_QUATERNION and LOCAL_POSITION_NED stamped with the new time.  The
-offboard-loss timeout then counts wall time; when the vehicle flies itself (armed, not OFFBOARD) and
-no setpoint has come for COM_OF_LOSS_T, the clock free-runs at ``speedup`` so a failsafe can land.
+offboard-loss timeout then counts wall time; when the vehicle flies itself (armed, not OFFBOARD,
+and not idling on the ground in STANDBY) and no setpoint has come for COM_OF_LOSS_T, the clock
+free-runs at ``speedup`` so a failsafe can land.
 HEARTBEAT is sent at 1 Hz wall clock in every mode.  See docs/vehicle.md.
 """
 
@@ -785,10 +786,15 @@ class VehicleServer:
         self._peers = keep
 
     def _lockstep_free_run(self, now: float) -> bool:
+        """Lockstep: let the clock run on its own while the vehicle flies itself (armed, not
+        OFFBOARD, no setpoint for COM_OF_LOSS_T wall s) — but not while it idles armed on the
+        ground in STANDBY, where nothing needs time to pass (keeps arm-then-stream runs exact)."""
         c = self.commander
+        idle_on_ground = c.mode == Mode.STANDBY and self.vehicle.landed
         return (
             c.armed
             and c.mode != Mode.OFFBOARD
+            and not idle_on_ground
             and now - self._last_setpoint_wall > self.table["COM_OF_LOSS_T"]
         )
 

@@ -247,7 +247,8 @@ def test_dask_cli_on_a_local_cluster(tmp_path):
     assert runs == {("0", "in-process"), ("1", "in-process")}
 
 
-def test_dask_unreachable_scheduler_is_a_one_line_error(tmp_path, capsys):
+def test_dask_unreachable_scheduler_is_a_one_line_error(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr("gains.sweep.DASK_CONNECT_TIMEOUT", "1s")
     rc = compare.main(
         [
             "--dask",

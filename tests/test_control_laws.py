@@ -12,10 +12,12 @@ from hypothesis import strategies as st
 from quadlink.control import FixedGain, ThesisAdaptiveGain, TrackingAdaptiveGain, make_controller
 from quadlink.control.cascade import input_limits
 from quadlink.control.desired_attitude import CommandFilter, desired_attitude, virtual_commands
-from quadlink.control.factory import controller_names, register_controller
+from quadlink.control.factory import build_controller, controller_names, controller_registry
 from quadlink.control.params import ChannelParams, discrete_pole_products, get_preset
 from quadlink.control.sliding_surface import sat, sliding_surface
 from quadlink.control.smc_law import SlidingModeChannel
+from quadlink.control.stability import main as stability_main
+from quadlink.control.stability import max_loop_delay, max_whole_period_delay, sampled_delay_radius
 from quadlink.model import NominalModel
 from quadlink.reference import RefSample
 
@@ -179,10 +181,20 @@ def test_factory_names_and_registration():
         make_controller("smc", preset="fast")
     with pytest.raises(ValueError, match="adaptive law"):
         make_controller("asmc", law="magic")
-    register_controller("const7-test", lambda i, ch, p, m, **kw: FixedGain(7.0))
-    c = make_controller("const7-test", NominalModel())
-    assert all(g.k == 7.0 for g in c.gains)
-    assert "const7-test" in controller_names()
+    c = build_controller("const7-test", lambda i, ch, p, m, **kw: FixedGain(7.0), "smc", NominalModel())
+    assert all(g.k == 7.0 for g in c.gains) and c.name == "const7-test"
+    for family, mu in (("smc", 0.0), ("asmc", 0.0025)):  # Table 4.2 has no μ; Table 4.3 μ_4
+        c2 = build_controller("c", lambda i, ch, p, m, **kw: FixedGain(1.0), family, preset="thesis")
+        assert c2.attitude.roll.mu == mu
+    with pytest.raises(ValueError, match="family"):
+        build_controller("x", lambda *a, **kw: FixedGain(1.0), "pid")
+    # the registry is assembled on demand and read-only: no state to mutate, nothing leaks
+    reg = controller_registry()
+    with pytest.raises(TypeError):
+        reg["const7-test"] = reg["smc"]  # type: ignore[index]
+    assert "const7-test" not in controller_names()
+    assert set(names) >= {"abpsmc", "almsmc", "arbfsmc", "arbfsmc-online"}
+    assert all(reg[n][1] == "asmc" for n in names[2:])
 
 
 def test_asmc_law_defaults():
@@ -210,6 +222,34 @@ def test_discrete_stability_condition():
     kmax_asmc = [q.k_max for q in dg.tracking_law]
     assert max(discrete_pole_products(dg.smc, dg.k_smc, T)) <= 0.5
     assert max(discrete_pole_products(dg.asmc, kmax_asmc, T)) <= 0.5
+
+
+def test_delay_condition_of_the_sampled_loop():
+    T = 0.004
+    # no delay: the pole 1 − aT of finding 1
+    assert sampled_delay_radius(100.0, T, 0.0) == pytest.approx(0.6)
+    assert max_whole_period_delay(600.0, T) is None and max_loop_delay(600.0, T) is None
+    # the closed form for whole periods agrees with the roots of the sampled loop
+    for a in (5.0, 40.0, 100.0, 300.0):
+        n = max_whole_period_delay(a, T)
+        assert sampled_delay_radius(a, T, n * T) < 1.0 < sampled_delay_radius(a, T, (n + 1) * T)
+        d = max_loop_delay(a, T)
+        assert n * T <= d < (n + 1) * T
+        assert sampled_delay_radius(a, T, 0.99 * d) < 1.0 < sampled_delay_radius(a, T, 1.01 * d + 1e-6)
+    # for aT ≪ 1 the sampled bound tends to the delay-differential one: a·(D + T/2) = π/2
+    a = 2.0
+    assert max_loop_delay(a, 1e-4) == pytest.approx(math.pi / (2 * a) - 0.5e-4, rel=1e-3)
+    assert max_loop_delay(40.0, 1e-4) == pytest.approx(math.pi / 80 - 0.5e-4, rel=1e-2)
+
+
+def test_stability_cli(capsys):
+    assert stability_main(["0.004", "--delay", "0.04"]) == 0
+    out = capsys.readouterr().out
+    row = next(ln for ln in out.splitlines() if ln.startswith("digital/smc") and "*" in ln)
+    assert row.split()[4:6] == ["4.2*", "4.2*"]  # phi, theta: 100 s⁻¹ · 42 ms > π/2
+    with pytest.raises(SystemExit) as exc:
+        stability_main(["0.004", "--delay", "nan"])
+    assert exc.value.code == 2 and "--delay" in capsys.readouterr().err
 
 
 def test_attitude_laws_match_eq_4_54_4_62_4_70():

@@ -32,6 +32,9 @@ def run_cli(capsys, *argv: str) -> tuple[int, str, str]:
         (["fly", "--udp", "70000"], "port must be in 1..65535"),
         (["fly", "--duration", "nan"], "must be a positive number"),
         (["fly", "--bogus"], "unrecognized arguments: --bogus"),
+        (["fly", "--sysid", "0"], "system id must be in 1..255, got 0"),
+        (["fly", "--sysid", "999"], "system id must be in 1..255, got 999"),
+        (["fly", "--sysid", "one"], "not a system id: 'one'"),
     ],
 )
 def test_bad_flags_are_usage_errors(capsys, argv, needle):
@@ -179,3 +182,60 @@ def test_status_line_in_place_on_a_tty_and_periodic_otherwise():
 def test_preset_unstable_at_the_rate_is_refused(capsys):
     rc, _, err = run_cli(capsys, "fly", "--preset", "thesis", "--ctrl", "smc", "--timeout", "0.2")
     assert rc == 2 and "unstable at 250 Hz" in err and "channel phi" in err
+
+
+@pytest.mark.parametrize("command", ["fly", "demo"])
+@pytest.mark.parametrize("where", ["file", "proc"])
+def test_unusable_log_directory_is_one_line(capsys, tmp_path, command, where):
+    """``--log`` naming an existing file, or a place where no directory can be made: one line, exit 2,
+    before any vehicle is contacted or started."""
+    if where == "file":
+        log = tmp_path / "a-file"
+        log.write_text("x")
+    else:
+        log = "/proc/quadlink-nope/x"
+    extra = ["--timeout", "0.2"] if command == "fly" else []
+    rc, _, err = run_cli(capsys, command, "--log", str(log), *extra)
+    assert rc == 2 and f"cannot use log directory {log}" in err, err
+    assert "Traceback" not in err and err.count("\n") == 1
+
+
+def test_attitude_output_checks_only_the_position_channels(capsys):
+    """At 40 Hz the digital preset's attitude channels violate T·(μ + k/ε) < 2 (2.5), its position
+    channels do not (≤ 0.5): refused with actuator output (and advice to raise --rate, the preset
+    already being digital), accepted with attitude output, where φ/θ/ψ run on the vehicle."""
+    rc, _, err = run_cli(capsys, "fly", "--ctrl", "smc", "--rate", "40", "--timeout", "0.2")
+    assert rc == 2 and "unstable at 40 Hz" in err and "channel phi" in err
+    assert "use a higher --rate" in err and "--preset digital" not in err
+    port = free_port()
+    argv = ["fly", "--ctrl", "smc", "--rate", "40", "--output", "attitude", "--timeout", "0.2"]
+    rc, _, err = run_cli(capsys, *argv, "--udp", str(port), "--host", "127.0.0.1", "--quiet")
+    assert rc == 1 and "no vehicle heartbeat" in err  # got past the stability check
+    rc, _, err = run_cli(capsys, "fly", "--preset", "thesis", "--ctrl", "smc", "--output", "attitude")
+    assert rc == 2 and "channel z" in err and "use --preset digital" in err  # not phi (484)
+
+
+def test_attitude_mode_table_marks_the_torques_not_sent():
+    from quadlink.metrics import compute_metrics, format_metrics
+    from quadlink.record import FlightRecord
+
+    class Out:
+        u = np.array([10.8, 0.01, -0.02, 0.0])
+        phi_d = theta_d = psi_d = 0.0
+        gains = s = e = edot = u_l = np.zeros(6)
+        saturated = held = False
+
+    class Ref:
+        pos, vel, acc = (0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+        yaw = yaw_rate = yaw_acc = 0.0
+
+    tables = {}
+    for output in ("actuator", "attitude"):
+        rec = FlightRecord(meta={"output": output})
+        for k in range(10):
+            rec.append(0.004 * k, np.zeros(12), Ref, Out)
+        tables[output] = format_metrics(compute_metrics(rec))
+    assert "n/a" not in tables["actuator"]
+    rows = [ln for ln in tables["attitude"].splitlines() if ln.split()[1:2] in (["U2"], ["U3"], ["U4"])]
+    assert len(rows) == 3 and all(ln.split()[2:] == ["n/a"] * 3 for ln in rows)
+    assert "torques computed by the vehicle's inner loop" in tables["attitude"]

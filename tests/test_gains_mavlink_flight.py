@@ -15,11 +15,13 @@ the network's [k_min, k_max]; and per position axis x, y, z the RMSE is at most 
 ASMC's RMSE on the same disturbance setting.
 
 Reproduce the numbers: ``python -m pytest tests/test_gains_mavlink_flight.py -q -s`` prints the
-RMSE table (docs/gains.md, "Over MAVLink").
+RMSE table; ``QUADLINK_NN_FLIGHT_TABLE=docs/figures/nn_mavlink_flights.json python -m pytest
+tests/test_gains_mavlink_flight.py -q`` also writes it for docs/gains.md ("Over MAVLink").
 """
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -46,6 +48,8 @@ TOLERANCE = 1.10
 NN_CTRLS = ("abpsmc", "almsmc", "arbfsmc", "arbfsmc-online")
 DISTURBANCES = ("none", "thesis")
 POS_AXES = ("x", "y", "z")
+#: when set, the RMSE table is also written to this JSON file (gains/experiments/update_gains_doc.py)
+TABLE_ENV = "QUADLINK_NN_FLIGHT_TABLE"
 
 
 def _fly(ctrl: str, disturbance: str, log_dir: Path) -> tuple[FlightRecord, str]:
@@ -76,20 +80,18 @@ def flights(tmp_path_factory) -> dict[tuple[str, str], FlightRecord]:
     with ThreadPoolExecutor(max_workers=len(jobs)) as pool:
         futs = {j: pool.submit(_fly, *j, root / f"{j[0]}_{j[1]}") for j in jobs}
         res = {j: f.result()[0] for j, f in futs.items()}
+    table = {
+        d: {c: dict(zip(POS_AXES, _rmse(res[(c, d)]).tolist(), strict=True)) for c in ("asmc", *NN_CTRLS)}
+        for d in DISTURBANCES
+    }
     print(f"\nposition RMSE [m] over MAVLink, thesis trajectory 0-{DURATION:g} s, lockstep, seed 0")
-    print("| disturbance | controller | RMSE x | RMSE y | RMSE z | / ASMC x | / ASMC y | / ASMC z |")
-    print("|---|---|---|---|---|---|---|---|")
-    for d in DISTURBANCES:
-        ref = _rmse(res[("asmc", d)])
-        for c in ("asmc", *NN_CTRLS):
-            r = _rmse(res[(c, d)])
-            print(
-                f"| {d} | {c} | "
-                + " | ".join(f"{v:.4f}" for v in r)
-                + " | "
-                + " | ".join(f"{v / w:.3f}" for v, w in zip(r, ref, strict=True))
-                + " |"
-            )
+    for d, rows in table.items():
+        for c, r in rows.items():
+            ratios = " ".join(f"{r[a] / table[d]['asmc'][a]:.3f}" for a in POS_AXES)
+            print(f"{d:7s} {c:15s} " + " ".join(f"{r[a]:.5f}" for a in POS_AXES) + f"  / ASMC {ratios}")
+    if os.environ.get(TABLE_ENV):  # docs/gains.md "Over MAVLink" is spliced from this file
+        meta = {"duration": DURATION, "tolerance": TOLERANCE, "seed": 0, "traj": "thesis"}
+        Path(os.environ[TABLE_ENV]).write_text(json.dumps({"_config": meta, **table}, indent=1) + "\n")
     return res
 
 

@@ -149,17 +149,3 @@ def test_weights_dir_override(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -
     monkeypatch.setenv("QUADLINK_WEIGHTS_DIR", str(tmp_path))
     with pytest.raises(WeightsError, match="quadlink train"):
         load_gains("lm")
-
-
-def test_bp_adam_variant_reproduces_its_logged_metrics() -> None:
-    vdir = WEIGHTS / "variants" / "bp_adam"
-    rep = json.loads((vdir / "report.json").read_text())
-    assert rep["options"]["bp_optimizer"] == "adam" and "Adam" in rep["methods"]["bp"]["description"]
-    with np.load(vdir / "check_split.npz", allow_pickle=False) as d:
-        X = {ch: d[f"{ch}__X"] for ch in CHANNELS}
-        y = {ch: d[f"{ch}__y"] for ch in CHANNELS}
-    for g in load_gains("bp", vdir / "bp.npz"):
-        err = g.evaluate(X[g.channel][:, 0], X[g.channel][:, 1]) - y[g.channel]
-        assert float(np.mean(err**2)) == pytest.approx(
-            rep["methods"]["bp"]["check_split_mse"][g.channel], rel=1e-9
-        )

@@ -4,11 +4,15 @@ thesis's 1e-4 s step); control at 250 Hz with the digital preset unless stated."
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
+from gains.experiments.discrete_stability import DelayedPort
 from gains.inprocess import InProcessPort, simulate
-from quadlink.control import make_controller
+from quadlink.control import get_preset, make_controller
+from quadlink.control.stability import channel_rates, max_loop_delay
 from quadlink.loop import Observation, run
 from quadlink.metrics import compute_metrics, tracking_errors
 from quadlink.reference import make_reference
@@ -151,3 +155,40 @@ def test_thesis_physics_step_hover():
     # the same law at the thesis's physics step 1e-4 s
     rec = simulate("asmc", "hover", sim_config=SimConfig(dt=1e-4, disturbance="thesis"), duration=6.0)
     assert np.all(_max_err(rec) <= BOUNDS["thesis"])
+
+
+def _fly_delayed(ctrl: str, n: int):
+    rec = run(
+        make_controller(ctrl),
+        make_reference("circle"),
+        DelayedPort(InProcessPort(Vehicle(VehicleParams(), SimConfig(dt=FAST)), 0.004), n),
+        duration=12.0,
+    )
+    sel = rec.t > 3.0
+    return rec, compute_metrics(rec, t_from=3.0), np.abs(rec.s[sel, 3]).max(), _max_err(rec)
+
+
+def test_delay_condition_predicts_attitude_limit_cycle():
+    # docs/thesis.md, Finding 1: with loop delay D the boundary-layer loop ṡ = −a·s(t − τ),
+    # a = μ + k/ε, τ = D + T/2, is stable only if a·τ < π/2.  Digital SMC's roll channel has
+    # a = 50/0.5 = 100 s⁻¹; the sampled-loop bound says how many periods of delay it tolerates.
+    T = 0.004
+    p = get_preset("digital")
+    a = channel_rates(p.smc, p.k_smc)[3]
+    n_ok = math.floor(max_loop_delay(a, T) / T)
+    assert a * (n_ok * T + T / 2) < math.pi / 2 < a * ((n_ok + 1) * T + T / 2)  # both forms agree
+    _, m_ok, s_ok, e_ok = _fly_delayed("smc", n_ok)
+    _, m_bad, s_bad, e_bad = _fly_delayed("smc", n_ok + 1)
+    _, m_far, s_far, e_far = _fly_delayed("smc", 10)  # 20 ms one-way latency
+    # inside the condition: no oscillation at all; one period more: a roll limit cycle
+    assert m_ok.inputs["U2"].chattering < 0.01 and s_ok < 0.01
+    for m, s4 in ((m_bad, s_bad), (m_far, s_far)):
+        assert m.inputs["U2"].chattering > 1000 * m_ok.inputs["U2"].chattering and s4 > 0.1
+    assert s_far > p.smc[3].eps  # leaves the boundary layer: a relay oscillation
+    # the position loop (a = 4 s⁻¹, inside its condition) still tracks to centimetres
+    assert max(e_ok[:2].max(), e_bad[:2].max(), e_far[:2].max()) < 0.02
+    # ASMC at the same 40 ms: its k stays near k_min, so a·τ < π/2 with the k it actually used
+    rec, m_asmc, s_asmc, _ = _fly_delayed("asmc", 10)
+    a_used = rec.gains[:, 3].max() / p.asmc[3].eps + p.asmc[3].mu
+    assert a_used * (10 * T + T / 2) < math.pi / 2
+    assert m_asmc.inputs["U2"].chattering < 0.01 and s_asmc < 0.01

@@ -111,6 +111,26 @@ def test_roll_acceleration_includes_the_gyroscopic_term_of_eq_3_39():
     assert phidd == pytest.approx(expected, rel=1e-3)
 
 
+def test_eq_3_39_gyroscopic_terms_are_not_energy_neutral():
+    """Both gyroscopic terms carry a minus sign (Eq. 3.39, chosen over Eq. 3.36's +/−): with
+    ψ̇ = 0 and U2 = U3 = 0 the roll/pitch energy ½(Ix φ̇² + Iy θ̇²) changes at −2 Ir Ω_r φ̇ θ̇,
+    where Eq. 3.36's signs would give 0 (docs/thesis.md, "Vehicle (sim_vehicle)")."""
+    v = airborne(s7=0.5, s9=1.0)
+    u = np.array([MG, 0.0, 0.0, 0.05])
+    w = v.mixer.mix(u).rotor_speeds
+    omega_r = -w[0] + w[1] - w[2] + w[3]
+    dt = 1e-4
+
+    def energy(s):
+        return 0.5 * (P.Ix * s[7] ** 2 + P.Iy * s[9] ** 2)
+
+    e0 = energy(v.state)
+    v.step(u, dt)
+    power = (energy(v.state) - e0) / dt
+    assert power == pytest.approx(-2 * P.Ir * omega_r * 0.5 * 1.0, rel=1e-2)
+    assert abs(power) > 1e-3
+
+
 def test_rotational_and_translational_energy_conserved_without_inputs():
     # With Ω_r = 0 and no torque, Eq. 3.39's rotational part conserves Ix φ̇² + Iy θ̇² + Iz ψ̇²,
     # and the ballistic part conserves ½v² + g z (per unit mass).
@@ -252,11 +272,48 @@ def test_mean_wind_pushes_the_vehicle_downwind_through_drag():
         dict(b=math.inf),
         dict(mass="heavy"),
         dict(ideal_actuators=1),
+        dict(mass=True),
+        dict(omega_max=False),
+        dict(inertia_scale=True),
     ],
 )
 def test_bad_vehicle_params_raise_config_error(kwargs):
     with pytest.raises(ConfigError):
         VehicleParams(**kwargs)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "needle"),
+    [
+        (dict(mass=1e308, b=1e-300), "derived omega_max = inf"),  # Ω_max would be inf, SIM_U*_MAX NaN
+        (dict(omega_max=1e200), "derived full thrust"),  # 4·b·Ω_max² overflows
+        (dict(d=1e300, b=1e-300, omega_max=1e10), "d/b"),
+        (dict(mass_scale=1e308), "derived true weight"),
+        (dict(omega_max=290.0), "does not exceed the true weight"),  # below hover speed (≈ 293.6 rad/s)
+        (dict(mass_scale=2.5), "does not exceed the true weight"),  # Ω_max sized on the nominal mass
+    ],
+)
+def test_derived_vehicle_values_are_checked(kwargs, needle):
+    with pytest.raises(ConfigError, match=needle) as exc:
+        VehicleParams(**kwargs)
+    assert "\n" not in str(exc.value)
+
+
+def test_thrust_check_follows_ideal_actuators_and_the_true_weight():
+    hover_speed = math.sqrt(P.mass * P.g / (4 * P.b))
+    VehicleParams(omega_max=1.01 * hover_speed)  # just enough
+    with pytest.raises(ConfigError):
+        VehicleParams(omega_max=0.99 * hover_speed)
+    VehicleParams(omega_max=0.99 * hover_speed, ideal_actuators=True)  # no rotor limits: allowed
+    VehicleParams(mass_scale=2.5, ideal_actuators=True)
+    assert VehicleParams(mass_scale=1.9).omega_max == pytest.approx(math.sqrt(2) * hover_speed)
+
+
+def test_vehicle_file_without_omega_max_keeps_it_automatic(tmp_path):
+    f = tmp_path / "heavy.toml"
+    f.write_text("[vehicle]\nmass = 3.0\n")
+    params, _cfg = load_vehicle_file(f)
+    assert params.omega_max == pytest.approx(math.sqrt(2 * 3.0 * P.g / (4 * P.b)))
 
 
 @pytest.mark.parametrize(
@@ -301,6 +358,11 @@ def test_physics_benchmark_reports_both_paths_and_writes_json(tmp_path, capsys):
     assert r["compiled_steps_per_s"] > 0 and r["python_steps_per_s"] > 0
     assert r["speedup"] == pytest.approx(r["compiled_steps_per_s"] / r["python_steps_per_s"])
     assert r["realtime_factor"] == pytest.approx(r["compiled_steps_per_s"] * 1e-4)
+    reps = r["compiled_repeats_steps_per_s"]
+    assert len(reps) == 5 and r["compiled_steps_per_s"] == pytest.approx(float(np.median(reps)))
+    assert r["realtime_factor_best_repeat"] == pytest.approx(max(reps) * 1e-4)
+    assert r["realtime_factor_worst_repeat"] == pytest.approx(min(reps) * 1e-4)
+    assert r["meets_target"] == (r["realtime_factor"] >= 50.0)
     with pytest.raises(ValueError):
         bench_physics(-1.0)
     assert main(["--seconds", "nan"]) == 2
@@ -310,7 +372,9 @@ def test_physics_benchmark_reports_both_paths_and_writes_json(tmp_path, capsys):
     assert main([*fast, "--json", str(tmp_path / "missing" / "b.json")]) == 1
     assert "cannot write" in capsys.readouterr().err
     assert main([*fast, "--json", str(out)]) == 0
-    assert "real-time factor" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "real-time factor" in printed and "median" in printed
+    assert "best repeat" in printed and "worst repeat" in printed and "judged on the median" in printed
     import json
 
     assert json.loads(out.read_text())["target_realtime_factor"] == 50.0

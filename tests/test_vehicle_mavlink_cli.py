@@ -1,5 +1,5 @@
 """The ``sim-vehicle`` command line: user mistakes give one line and a non-zero exit (no traceback),
-signals end it cleanly, several outputs, and the seeded link impairment."""
+signals end it cleanly, several outputs, ``--sysid``, and the seeded link impairment."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import time
 
 import pytest
 from pymavlink import mavutil
-from vehicle_proc import REPO, Link, exit_counters, free_udp_port
+from vehicle_proc import REPO, Link, exit_counters, free_udp_port, start_vehicle, stop_vehicle
 
 M = mavutil.mavlink
 
@@ -121,3 +121,33 @@ def test_latency_and_loss_impairment(vehicle):
     time.sleep(0.5)
     n = sum(1 for _t, m in link.drain() if m.get_type() == "ATTITUDE")
     assert 30 <= n <= 70, n  # 200 Hz with half of the datagrams dropped
+
+
+def test_sysid_addresses_the_vehicle():
+    """``--sysid 2``: every message comes from system 2; commands and setpoints for system 1 are
+    rejected (counted as other_sysid, no ACK), those for system 2 (or 0, broadcast) are accepted."""
+    proc, port = start_vehicle("--sysid", "2", "--speedup", "2")
+    link = Link(port, sysid=2)
+    try:
+        hb = link.wait_ready()
+        assert hb.get_srcSystem() == 2 and hb.get_srcComponent() == 1
+        assert link.recv("ATTITUDE").get_srcSystem() == 2
+        arm = M.MAV_CMD_COMPONENT_ARM_DISARM
+        for _ in range(3):  # addressed to system 1: ignored, no ACK
+            link.mav.command_long_send(1, 1, arm, 0, 1, 0, 0, 0, 0, 0, 0)
+            link.mav.set_actuator_control_target_send(0, 0, 1, 1, [0, 0, 0, 0.9, 0, 0, 0, 0])
+        assert link.recv("COMMAND_ACK", timeout=0.7) is None
+        hb = link.recv("HEARTBEAT", timeout=2.0)
+        assert not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+        ack = link.arm()  # addressed to system 2
+        assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED and ack.get_srcSystem() == 2
+        assert link.recv("HEARTBEAT", timeout=2.0, cond=lambda m: m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+        link.mav.command_long_send(0, 0, arm, 0, 0, 0, 0, 0, 0, 0, 0)  # broadcast disarm (on the ground)
+        ack = link.recv("COMMAND_ACK", cond=lambda m: m.command == arm)
+        assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
+        counters = exit_counters(stop_vehicle(proc))
+    finally:
+        stop_vehicle(proc)
+        link.close()
+    assert counters["rejected"].get("other_sysid", 0) == 6, counters["rejected"]
+    assert counters["received"].get("COMMAND_LONG", 0) == 5, counters["received"]

@@ -1,11 +1,10 @@
-"""MAVLink 2 signing, and the bad-input storm: >= 10,000 mutated and random datagrams at a running
-vehicle, which must keep streaming and then obey an arm command."""
+"""MAVLink 2 signing, and the bad-input storm: >= 10,000 mutated and random datagrams at a vehicle
+hovering in OFFBOARD, which must hold its height and then obey a mode change."""
 
 from __future__ import annotations
 
 import hashlib
 import socket
-import time
 
 import numpy as np
 from pymavlink import mavutil
@@ -129,29 +128,76 @@ def storm(rng: np.random.Generator, n: int) -> list[bytes]:
     return out
 
 
-def test_bad_input_storm(vehicle):
-    proc, link = vehicle("--quiet")
-    assert link.recv("ATTITUDE") is not None
+#: Lockstep flight of the storm test: height reference [m], PD gains of this side's height hold.
+HOLD_HEIGHT, KP_H, KD_H = 1.0, 9.0, 6.0
+CLIMB_STEPS, STORM_STEPS, STORM_PER_STEP = 500, 1200, 10
+
+
+def test_bad_input_storm_in_flight(vehicle):
+    """Hover at 1 m in OFFBOARD (lockstep, level SET_ATTITUDE_TARGET + this side's height PD), then
+    12,000 seeded mutated / random datagrams, 10 before every setpoint: the height holds, no storm
+    datagram is taken as a setpoint (the clock advances exactly one SIM_LOCKSTEP_DT per real one),
+    and afterwards the vehicle obeys a mode change to LAND, lands and disarms."""
+    proc, link = vehicle("--lockstep", "--speedup", "4", "--quiet")
+    u1_max = link.param("SIM_U1_MAX")
+    hover = 1.1 * 9.81 / u1_max
     target = link.vehicle_address
     assert target is not None
-    datagrams = storm(np.random.default_rng(20240613), 12_000)
+    assert link.arm().result == M.MAV_RESULT_ACCEPTED
+    level = [1.0, 0.0, 0.0, 0.0]
+    last_ms = 0
+    seen: dict = {}  # newest ATTITUDE / HEARTBEAT met while waiting for lockstep replies
+
+    def step(thrust: float):
+        """One setpoint → the LOCAL_POSITION_NED of the new lockstep instant (exactly 4 ms later)."""
+        nonlocal last_ms
+        link.mav.set_attitude_target_send(0, 1, 1, 0b111, level, 0, 0, 0, thrust)
+        while True:
+            m = link.recv(["LOCAL_POSITION_NED", "ATTITUDE", "HEARTBEAT"], timeout=5.0)
+            assert m is not None, "no lockstep reply"
+            if m.get_type() != "LOCAL_POSITION_NED":
+                seen[m.get_type()] = m
+            elif m.time_boot_ms > last_ms:
+                break
+        assert m.time_boot_ms == last_ms + 4, (last_ms, m.time_boot_ms)
+        last_ms = m.time_boot_ms
+        return m
+
+    def hold(lp) -> float:
+        """Normalized thrust of a PD on height (NED: height = -z, climb rate = -vz)."""
+        accel = KP_H * (HOLD_HEIGHT + lp.z) + KD_H * lp.vz
+        return min(max(hover * (1.0 + accel / 9.81), 0.0), 1.0)
+
+    lp = None
+    for _ in range(5):
+        lp = step(0.0)
+    assert link.set_mode(1).result == M.MAV_RESULT_ACCEPTED
+    for _ in range(CLIMB_STEPS):  # 2 s simulated
+        lp = step(hold(lp))
+    assert abs(-lp.z - HOLD_HEIGHT) < 0.05, lp
+    datagrams = storm(np.random.default_rng(20240613), STORM_STEPS * STORM_PER_STEP)
+    heights, tilts = [], []
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        for i in range(0, len(datagrams), 500):
-            for d in datagrams[i : i + 500]:
+        for i in range(STORM_STEPS):  # 4.8 s simulated
+            for d in datagrams[i * STORM_PER_STEP : (i + 1) * STORM_PER_STEP]:
                 s.sendto(d, target)
-            # pace on the vehicle: its socket queue is FIFO, so this TIMESYNC is answered only after
-            # the burst has been read (keeps a loaded machine from dropping datagrams in the kernel)
-            link.mav.timesync_send(0, i + 1)
-            assert link.recv("TIMESYNC", timeout=10.0, cond=lambda m, i=i: m.ts1 == i + 1) is not None
-    link.drain()
-    # still streaming at its rate, still disarmed (nothing in the storm was a valid arm), obeys arm
-    time.sleep(0.5)
-    n_att = sum(1 for _t, m in link.drain() if m.get_type() == "ATTITUDE")
-    assert n_att >= 50, n_att
+            lp = step(hold(lp))  # its socket queue is FIFO: the storm datagrams are handled first
+            heights.append(-lp.z)
+            tilts.append(max(abs(seen["ATTITUDE"].roll), abs(seen["ATTITUDE"].pitch)))
+    err = max(abs(h - HOLD_HEIGHT) for h in heights)
+    assert err < 0.05, err
+    assert max(tilts) < 0.02, max(tilts)
+    # keep the stream going (lockstep counts setpoint loss in wall time) until a fresh HEARTBEAT
+    seen.pop("HEARTBEAT", None)
+    while "HEARTBEAT" not in seen:
+        lp = step(hold(lp))
+    hb = seen["HEARTBEAT"]
+    assert hb.base_mode & ARMED and hb.custom_mode == 1  # still armed, still OFFBOARD
+    # still obeys: LAND, then (no more setpoints, the lockstep clock free-runs) touchdown and disarm
+    assert link.set_mode(3).result == M.MAV_RESULT_ACCEPTED
+    assert link.recv("STATUSTEXT", timeout=10.0, cond=lambda m: m.text == "Landed: disarmed") is not None
     hb = link.recv("HEARTBEAT", timeout=2.0)
     assert not hb.base_mode & ARMED and hb.custom_mode == 0
-    assert link.arm().result == M.MAV_RESULT_ACCEPTED
-    assert link.recv("HEARTBEAT", timeout=2.0, cond=lambda m: m.base_mode & ARMED) is not None
     counters = exit_counters(vehicle.stop(proc))
     rejected = counters["rejected"]
     assert counters["received"]["datagrams"] >= 10_000, counters

@@ -117,3 +117,32 @@ def test_saturation_keeps_as_much_roll_pitch_then_yaw_as_any_feasible_scaling(u1
         feasible = np.flatnonzero(np.all((w2b >= -1e-6) & (w2b <= MIX.w2_max * (1 + 1e-9)), axis=1))
         if feasible.size:  # (at a boundary β the feasible α may fall between grid points)
             assert alpha >= grid[feasible.max()] - 1e-6
+
+
+@pytest.mark.parametrize("thrust_ratio", [1.6, 2.0, 2.5])
+def test_torque_scales_definition_and_relation_to_the_controller(thrust_ratio):
+    """SIM_U2_MAX = 4 (l/√2)(F_max − F_hover) (F_hover of the nominal mass), SIM_U4_MAX = 4 (d/b)(…);
+    the controller's input_limits use (l/√2)·2F_max; the two agree exactly when full thrust is
+    2 × hover.  For F_max ≤ 2 F_hover the roll scale is what the mixer delivers at hover thrust."""
+    from quadlink.control.cascade import input_limits
+    from quadlink.model import NominalModel
+    from sim_vehicle.param_table import actuator_scales
+
+    hover_speed = np.sqrt(P.mass * P.g / (4 * P.b))
+    p = VehicleParams(omega_max=float(np.sqrt(thrust_ratio) * hover_speed))
+    f_max, f_hover = p.b * p.omega_max**2, p.mass * p.g / 4
+    u1, u2, u3, u4 = actuator_scales(p)
+    a = p.l / np.sqrt(2)
+    assert u1 == pytest.approx(4 * f_max)
+    assert u2 == u3 == pytest.approx(4 * a * (f_max - f_hover))
+    assert u4 == pytest.approx(4 * p.d / p.b * (f_max - f_hover))
+    ctl = input_limits(NominalModel(omega_max=p.omega_max))
+    same = thrust_ratio == 2.0
+    assert (ctl[1] == pytest.approx(u2)) is same and (ctl[3] == pytest.approx(u4)) is same
+    assert ctl[1] == pytest.approx(2 * a * f_max)
+    res = Mixer.from_params(p).mix(np.array([4 * f_hover, u2, 0.0, 0.0]))
+    delivered = res.applied_u[1]
+    if thrust_ratio <= 2.0:
+        assert delivered == pytest.approx(u2, rel=1e-9)
+    else:  # the lower rotors reach 0 first: the scale over-states what hover thrust leaves
+        assert delivered < u2

@@ -6,6 +6,11 @@ and ASMC for: the ``thesis`` preset at the thesis's step T = 1e-4 s and at T = 4
 the ``digital`` preset at T = 4 ms.  Prints per run the max |error| per axis after 3 s, the fraction
 of steps where the attitude sliding variables s_4, s_5 change sign (a discrete pole below −1 makes
 s alternate), the fraction of steps with a saturated input and U2's total variation.
+
+``--delay-periods N [N ...]`` instead flies the digital preset at T = 4 ms with each command applied
+N control periods late (a loop transport delay D = N·T, i.e. a one-way latency N·T/2 each way), and
+prints the delay condition (``python -m quadlink.control.stability 0.004 --delay D``) next to the
+max |roll|, max |s_4|, U2's total variation and the max position error.
 """
 
 from __future__ import annotations
@@ -13,16 +18,70 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections import deque
 
 import numpy as np
 
-from gains.inprocess import simulate
-from quadlink.control.stability import stability_table
+from gains.inprocess import InProcessPort, simulate
+from quadlink.control import get_preset, make_controller
+from quadlink.control.cascade import ControlOutput
+from quadlink.control.stability import channel_rates, max_loop_delay, stability_table
+from quadlink.loop import Observation, PlantPort, run
 from quadlink.metrics import compute_metrics, tracking_errors
 from quadlink.reference import make_reference
-from sim_vehicle.params import SimConfig
+from sim_vehicle.dynamics import Vehicle
+from sim_vehicle.params import SimConfig, VehicleParams
 
 RUNS = (("thesis", 1e-4), ("thesis", 0.004), ("digital", 0.004))
+
+
+class DelayedPort:
+    """A plant port whose commands reach the plant ``n`` control periods late (loop transport delay
+    D = n·T); until the first command has come through, the first one is applied."""
+
+    def __init__(self, inner: PlantPort, n: int) -> None:
+        if n < 0:
+            raise ValueError(f"delay must be >= 0 control periods, got {n}")
+        self.inner = inner
+        self.n = n
+        self.queue: deque[ControlOutput] = deque()
+
+    def observe(self) -> Observation:
+        return self.inner.observe()
+
+    def actuate(self, out: ControlOutput) -> None:
+        if not self.queue:
+            self.queue.extend([out] * self.n)
+        self.queue.append(out)
+        self.inner.actuate(self.queue.popleft())
+
+
+def delay_runs(traj: str, duration: float, cfg: SimConfig, periods: list[int], T: float = 0.004) -> None:
+    """Print the delay experiment (module doc) for each number of periods of delay."""
+    p = get_preset("digital")
+    print(f"digital preset, T = {T:g} s, {traj}, command delayed by N periods (D = N·T)")
+    print(
+        f"{'run':16s} {'D [ms]':>7s} {'max k_phi':>10s} {'a_phi·tau':>10s} {'D_max':>7s} "
+        f"{'max|roll|':>10s} {'max|s4|':>9s} {'TV U2':>10s} {'max|e| xy':>10s}"
+    )
+    for n in periods:
+        for ctrl in ("smc", "asmc"):
+            port = DelayedPort(InProcessPort(Vehicle(VehicleParams(), cfg), T), n)
+            rec = run(make_controller(ctrl), make_reference(traj), port, duration)
+            k_phi = float(rec.gains[:, 3].max())
+            ch = (p.smc if ctrl == "smc" else p.asmc)[3]
+            a_phi = channel_rates((ch,), (k_phi,))[0]
+            d_max = max_loop_delay(a_phi, T)
+            sel = rec.t >= 3.0
+            err = np.abs(tracking_errors(rec)[sel]).max(axis=0)
+            tv = compute_metrics(rec, t_from=3.0).inputs["U2"].chattering
+            print(
+                f"{ctrl + f' N={n}':16s} {1e3 * n * T:7.3g} {k_phi:10.3g} {a_phi * (n * T + T / 2):10.3g} "
+                f"{1e3 * d_max if d_max is not None else float('nan'):7.3g} "
+                f"{np.abs(rec.state[sel, 6]).max():10.3g} {np.abs(rec.s[sel, 3]).max():9.3g} "
+                f"{tv:10.3g} {err[:2].max():10.3g}"
+            )
+    print("a_phi = mu + k/eps with the largest k_phi of the run, tau = D + T/2; stable if a_phi·tau < pi/2")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -33,13 +92,27 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--thesis-wn", type=float, default=None, help="command-filter ω_n of the thesis runs [rad/s]"
     )
+    ap.add_argument(
+        "--delay-periods",
+        type=int,
+        nargs="+",
+        default=None,
+        metavar="N",
+        help="instead: digital preset with the command delayed N control periods (4 ms each)",
+    )
     args = ap.parse_args(argv)
+    if args.delay_periods is not None and min(args.delay_periods) < 0:
+        print("error: --delay-periods must be >= 0", file=sys.stderr)
+        return 2
     try:
         make_reference(args.traj)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     cfg = SimConfig(dt=1e-4, disturbance="thesis" if args.disturbed else "none")
+    if args.delay_periods is not None:
+        delay_runs(args.traj, args.duration, cfg, args.delay_periods)
+        return 0
     print(stability_table(0.004))
     print()
     print(

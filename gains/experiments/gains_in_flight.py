@@ -4,8 +4,7 @@
 
 Flies the ``thesis`` trajectory in-process (digital preset, 250 Hz, physics 1e-4 s, the thesis's
 lumped disturbance, seed 0) with ASMC (adaptive law "tracking") and the four network controllers
-(abpsmc, almsmc, arbfsmc, arbfsmc-online, shipped weights), plus "abpsmc-adam" (abpsmc with the
-Adam-trained variant ``gains/weights/variants/bp_adam/bp.npz``) when that file exists.
+(abpsmc, almsmc, arbfsmc, arbfsmc-online, shipped weights).
 Writes ``gains_in_flight.png`` (k_1..k_6 against time, one panel per channel, all controllers)
 and ``gains_in_flight.json`` (per controller: RMS and max position error per axis [m], RMS
 channel error e of all six channels, mean k per channel), and prints the table.
@@ -26,8 +25,6 @@ from quadlink.reference import make_reference
 from sim_vehicle.params import SimConfig
 
 CONTROLLERS = ("asmc", "abpsmc", "almsmc", "arbfsmc", "arbfsmc-online")
-#: the documented Adam-trained BP variant, flown as "abpsmc-adam" when its weights exist
-BP_ADAM = Path(__file__).resolve().parents[1] / "weights" / "variants" / "bp_adam" / "bp.npz"
 UNITS = ("m/s²", "m/s²", "m/s²", "rad/s²", "rad/s²", "rad/s²")
 
 
@@ -35,8 +32,6 @@ def fly_all(duration: float, dist_scale: float, seed: int) -> dict[str, object]:
     ref = make_reference("thesis")
     recs = {}
     runs = [(c, c, {"law": "tracking"} if c == "asmc" else None) for c in CONTROLLERS]
-    if BP_ADAM.is_file():
-        runs.insert(2, ("abpsmc-adam", "abpsmc", {"weights": str(BP_ADAM)}))
     for label, c, kw in runs:
         dist = "thesis" if dist_scale > 0 else "none"
         cfg = SimConfig(disturbance=dist, disturbance_scale=max(dist_scale, 1e-9), seed=seed)

@@ -5,10 +5,10 @@
 Blocks and their sources (each produced by the command named in the block):
 
 * ``report``   ← gains/weights/report.md          (``quadlink train ...``, command inside)
-* ``bpadam``   ← gains/weights/variants/bp_adam/report.md (the Adam BP variant, if shipped)
 * ``flight``   ← docs/figures/gains_in_flight.json (``python -m gains.experiments.gains_in_flight``)
 * ``bpconv``   ← docs/figures/bp_convergence.json  (``python -m gains.experiments.bp_convergence``)
 * ``bench``    ← docs/figures/bench_nets.json      (``python -m gains.bench_nets --json > ...``)
+* ``mavlink``  ← docs/figures/nn_mavlink_flights.json (tests/test_gains_mavlink_flight.py, see there)
 
 A missing source leaves its block saying so.  No number in these blocks is typed by hand.
 """
@@ -32,14 +32,6 @@ def _report() -> str:
     return "Source: `gains/weights/report.md` (written by the training run).\n" + text.replace(
         "\n## ", "\n#### "
     )
-
-
-def _bpadam() -> str:
-    p = ROOT / "gains" / "weights" / "variants" / "bp_adam" / "report.md"
-    if not p.is_file():
-        return "_variant not trained._"
-    text = p.read_text().split("\n", 2)[-1]
-    return "Source: `gains/weights/variants/bp_adam/report.md`.\n" + text.replace("\n## ", "\n#### ")
 
 
 def _flight() -> str:
@@ -115,7 +107,44 @@ def _bench() -> str:
     return "\n".join(lines)
 
 
-BLOCKS = {"report": _report, "bpadam": _bpadam, "flight": _flight, "bpconv": _bpconv, "bench": _bench}
+def _mavlink() -> str:
+    p = FIG / "nn_mavlink_flights.json"
+    cmd = (
+        "QUADLINK_NN_FLIGHT_TABLE=docs/figures/nn_mavlink_flights.json "
+        "python -m pytest tests/test_gains_mavlink_flight.py -q"
+    )
+    if not p.is_file():
+        return f"_run `{cmd}`._"
+    d = json.loads(p.read_text())
+    cfg = d.pop("_config")
+    lines = [
+        f"Source: `{cmd}` (thesis trajectory 0-{cfg['duration']:g} s, lockstep, seed {cfg['seed']}) "
+        "→ `docs/figures/nn_mavlink_flights.json`.",
+        "",
+        "| disturbance | controller | RMSE x [m] | RMSE y [m] | RMSE z [m] | x / ASMC | y / ASMC | z / ASMC "
+        f"| ≤ {cfg['tolerance']} × ASMC |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for dist, rows in d.items():
+        ref = rows["asmc"]
+        for c, r in rows.items():
+            ratio = [r[a] / ref[a] for a in ("x", "y", "z")]
+            ok = "—" if c == "asmc" else ("yes" if max(ratio) <= cfg["tolerance"] else "NO")
+            lines.append(
+                f"| {dist} | {c} | {r['x']:.2e} | {r['y']:.2e} | {r['z']:.2e} | "
+                + " | ".join(f"{v:.3f}" for v in ratio)
+                + f" | {ok} |"
+            )
+    return "\n".join(lines)
+
+
+BLOCKS = {
+    "report": _report,
+    "flight": _flight,
+    "bpconv": _bpconv,
+    "bench": _bench,
+    "mavlink": _mavlink,
+}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,7 +1,12 @@
 """Chapter 4's sliding-mode cascade (pure control laws, no I/O) and its pluggable modulation gains."""
 
 from quadlink.control.cascade import CascadeController, Controller, ControlOutput, input_limits
-from quadlink.control.factory import controller_names, make_controller, register_controller
+from quadlink.control.factory import (
+    build_controller,
+    controller_names,
+    controller_registry,
+    make_controller,
+)
 from quadlink.control.modulation_gain import (
     FixedGain,
     ModulationGain,
@@ -22,9 +27,10 @@ __all__ = [
     "RefSample",
     "ThesisAdaptiveGain",
     "TrackingAdaptiveGain",
+    "build_controller",
     "controller_names",
+    "controller_registry",
     "get_preset",
     "input_limits",
     "make_controller",
-    "register_controller",
 ]

@@ -1,15 +1,19 @@
-"""Build controllers by name: ``make_controller("smc" | "asmc" | <registered>, model, preset)``.
+"""Build controllers by name: ``make_controller("smc" | "asmc" | <plug-in name>, model, preset)``.
 
 The five controllers of the thesis share the cascade and differ only in the six modulation gains.
-``smc`` and ``asmc`` are built in; chapter 5's network gains are added with
-:func:`register_controller` (``quadlink.control.networks`` registers "abpsmc", "almsmc",
-"arbfsmc", "arbfsmc-online" when imported; :func:`controller_names` imports it lazily).
+``smc`` and ``asmc`` are built in; chapter 5's network gains come from the plug-in module
+``quadlink.control.networks``, whose read-only ``BUILDERS`` mapping (name → gain builder: "abpsmc",
+"almsmc", "arbfsmc", "arbfsmc-online") is read, and the module imported lazily, by
+:func:`controller_registry`.  Nothing registers itself by import side effect and there is no
+module-level mutable state: the registry is assembled on demand.  A controller with a gain
+builder of one's own is built with :func:`build_controller`.
 """
 
 from __future__ import annotations
 
 import importlib
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from types import MappingProxyType
 from typing import Any
 
 from quadlink.control.cascade import CascadeController
@@ -48,33 +52,35 @@ def asmc_gain(
     raise ValueError(f"unknown adaptive law {law!r}; valid: {', '.join(ADAPTIVE_LAWS)}")
 
 
-#: name -> (gain builder, parameter family "smc" | "asmc" for β, μ, ε)
-_REGISTRY: dict[str, tuple[GainBuilder, str]] = {"smc": (smc_gain, "smc"), "asmc": (asmc_gain, "asmc")}
-_PLUGINS = ("quadlink.control.networks",)
+#: built-in controllers: name -> (gain builder, parameter family "smc" | "asmc" for β, μ, ε)
+_BUILTIN: Mapping[str, tuple[GainBuilder, str]] = MappingProxyType(
+    {"smc": (smc_gain, "smc"), "asmc": (asmc_gain, "asmc")}
+)
+#: plug-in modules exposing ``BUILDERS: Mapping[str, GainBuilder]`` (family "asmc": chapter 5's
+#: networks share ASMC's channel parameters)
+_PLUGINS: tuple[str, ...] = ("quadlink.control.networks",)
+FAMILIES: tuple[str, ...] = ("smc", "asmc")
 
 
-def register_controller(name: str, gain_builder: GainBuilder, family: str = "asmc") -> None:
-    """Add a controller: the cascade with ``gain_builder`` for its six gains and the channel
-    parameters (β, μ, ε) of ``family`` ("asmc" for chapter 5's networks).  Re-registering a name
-    replaces it."""
-    if family not in ("smc", "asmc"):
-        raise ValueError("family must be 'smc' or 'asmc'")
-    _REGISTRY[name] = (gain_builder, family)
-
-
-def _load_plugins() -> None:
+def controller_registry() -> Mapping[str, tuple[GainBuilder, str]]:
+    """A read-only mapping name -> (gain builder, family): the built-ins first, then each plug-in
+    module's ``BUILDERS`` (a plug-in that is not installed is skipped).  Built afresh per call."""
+    reg = dict(_BUILTIN)
     for mod in _PLUGINS:
         try:
-            importlib.import_module(mod)
+            module = importlib.import_module(mod)
         except ModuleNotFoundError as exc:
             if exc.name != mod:
                 raise
+            continue
+        for name, builder in module.BUILDERS.items():
+            reg.setdefault(name, (builder, "asmc"))
+    return MappingProxyType(reg)
 
 
 def controller_names() -> tuple[str, ...]:
-    """All controller names (built-in first, then registered)."""
-    _load_plugins()
-    return tuple(_REGISTRY)
+    """All controller names (built-in first, then the plug-ins')."""
+    return tuple(controller_registry())
 
 
 def make_controller(
@@ -91,14 +97,31 @@ def make_controller(
     Extra keyword arguments go to the gain builder (e.g. ``law="thesis"`` for asmc).  Unknown
     names → ValueError listing the valid ones.
     """
-    if name not in _REGISTRY:
-        _load_plugins()
-    if name not in _REGISTRY:
-        raise ValueError(f"unknown controller {name!r}; valid: {', '.join(controller_names())}")
-    builder, family = _REGISTRY[name]
+    registry = controller_registry()
+    if name not in registry:
+        raise ValueError(f"unknown controller {name!r}; valid: {', '.join(registry)}")
+    builder, family = registry[name]
+    return build_controller(name, builder, family, model, preset, cmd_filter_wn=cmd_filter_wn, **kw)
+
+
+def build_controller(
+    name: str,
+    gain_builder: GainBuilder,
+    family: str = "asmc",
+    model: NominalModel | None = None,
+    preset: str = "digital",
+    *,
+    cmd_filter_wn: float | None = None,
+    **kw: Any,
+) -> CascadeController:
+    """The cascade with ``gain_builder(i, channel, preset, model, **kw)`` for its six gains and the
+    channel parameters (β, μ, ε) of ``family`` ("smc" or "asmc") of the named preset; the other
+    arguments as :func:`make_controller`."""
+    if family not in FAMILIES:
+        raise ValueError(f"family must be one of {', '.join(FAMILIES)}, got {family!r}")
     p = get_preset(preset)
     model = model or NominalModel()
-    gains = [builder(i, ch, p, model, **kw) for i, ch in enumerate(CHANNELS)]
+    gains = [gain_builder(i, ch, p, model, **kw) for i, ch in enumerate(CHANNELS)]
     channels = p.smc if family == "smc" else p.asmc
     return CascadeController(
         model,

@@ -33,9 +33,10 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from types import MappingProxyType
 
 import numpy as np
 
@@ -471,12 +472,8 @@ def _online_builder(
     return load_online_rbf_gains(weights, gamma_scale, sigma)[CHANNELS.index(channel)]
 
 
-def _register() -> None:
-    from quadlink.control.factory import register_controller
-
-    for ctrl in ("abpsmc", "almsmc", "arbfsmc"):
-        register_controller(ctrl, _offline_builder(ctrl), family="asmc")
-    register_controller("arbfsmc-online", _online_builder, family="asmc")
-
-
-_register()
+#: controller name -> gain builder, read (read-only) by quadlink.control.factory.controller_registry
+BUILDERS: Mapping[str, Callable[..., object]] = MappingProxyType(
+    {ctrl: _offline_builder(ctrl) for ctrl in ("abpsmc", "almsmc", "arbfsmc")}
+    | {"arbfsmc-online": _online_builder}
+)
