@@ -215,9 +215,12 @@ def test_asmc_attitude_output_uses_the_vehicle_inner_loop(long_flights):
 def test_lockstep_flight_is_deterministic_even_through_a_garbage_storm(tmp_path):
     """Two lockstep flights give the same log, bit for bit — the second one while the companion's
     port is flooded with garbage and with another system's (NaN) telemetry, all of it dropped."""
-    a = mavlink_flight(tmp_path / "a", ctrl="smc", duration=6.0, land=False)  # take-off, yaw pulse
-    # With another system on the port the vehicle is named (--sysid), as with several vehicles.
-    b = mavlink_flight(tmp_path / "b", ctrl="smc", duration=6.0, land=False, storm=True, sysid=1)
+    kw = {"ctrl": "smc", "duration": 6.0, "land": False}  # take-off, yaw pulse
+    with ThreadPoolExecutor(2) as pool:  # at the same time: lockstep does not depend on timing
+        ja = pool.submit(mavlink_flight, tmp_path / "a", **kw)
+        # With another system on the port the vehicle is named (--sysid), as with several vehicles.
+        jb = pool.submit(mavlink_flight, tmp_path / "b", storm=True, sysid=1, **kw)
+        a, b = ja.result(), jb.result()
     assert b.bad_datagrams > 100 and a.bad_datagrams == 0
     za, zb = np.load(tmp_path / "a" / "flight.npz"), np.load(tmp_path / "b" / "flight.npz")
     assert sorted(za.files) == sorted(zb.files)

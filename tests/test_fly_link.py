@@ -263,3 +263,22 @@ def test_autopilot_mode_numbers():
     assert ap.offboard == (20, 0) and ap.land == (9, 0) and ap.is_offboard(20) and ap.decode(9) == "LAND"
     assert sim.is_offboard(link.MODE_OFFBOARD) and sim.decode(link.MODE_FAILSAFE_HOVER) == "FAILSAFE"
     assert not sim.is_offboard(None) and sim.decode(None) == "?"
+
+
+def test_tlog_write_error_stops_the_log_not_the_flight(tmp_path):
+    """A failing .tlog write (disk full) is remembered and ends the log; it never raises into the loop."""
+
+    class Full:
+        def write(self, data):
+            raise OSError(28, "No space left on device")
+
+        def close(self):
+            pass
+
+    w = link.TlogWriter(tmp_path / "t.tlog")
+    w._f.close()
+    w._f = Full()
+    w.write(b"abc")
+    w.write(b"def")  # after the first error: nothing happens
+    assert isinstance(w.error, OSError) and w.error.errno == 28
+    w.close()
