@@ -61,6 +61,9 @@ def mavlink_flight(
             timeout=60.0,
             quiet=True,
             lockstep=True if lockstep else None,
+            # Lockstep results do not depend on wall time; a longer lost timeout only keeps a wall-clock
+            # stall of this shared test machine from ending a flight (the lost path has its own test).
+            lost_timeout=2.0 if lockstep else 0.5,
             **{"ctrl": "asmc", "traj": "thesis", "duration": DURATION, **cfg_kw},
         )
         result = fly(cfg, out=io.StringIO())

@@ -53,22 +53,28 @@ TABLE_ENV = "QUADLINK_NN_FLIGHT_TABLE"
 
 
 def _fly(ctrl: str, disturbance: str, log_dir: Path) -> tuple[FlightRecord, str]:
-    """One lockstep MAVLink flight: vehicle process + ``quadlink fly`` process → (record, output)."""
-    proc, port = start_vehicle("--quiet", "--lockstep", "--disturbance", disturbance, "--seed", "0")
-    cmd = [
-        sys.executable,
-        "-m",
-        "quadlink.cli",
-        "fly",
-        *("--ctrl", ctrl, "--traj", "thesis", "--duration", str(DURATION)),
-        *("--udp", str(port), "--host", "127.0.0.1", "--lockstep", "--timeout", "60"),
-        *("--log", str(log_dir), "--quiet", "--no-land"),
-    ]
+    """One lockstep MAVLink flight: vehicle process + ``quadlink fly`` process → (record, output).
+
+    With ten flights starting at once, another flight's vehicle can take the free port between
+    ``vehicle_proc.free_udp_port`` and the bind of ``quadlink fly``; that (and only that) is retried."""
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    try:
-        out = subprocess.run(cmd, capture_output=True, text=True, timeout=120, cwd=REPO, env=env)
-    finally:
-        stop_vehicle(proc)
+    for _attempt in range(3):
+        proc, port = start_vehicle("--quiet", "--lockstep", "--disturbance", disturbance, "--seed", "0")
+        cmd = [
+            sys.executable,
+            "-m",
+            "quadlink.cli",
+            "fly",
+            *("--ctrl", ctrl, "--traj", "thesis", "--duration", str(DURATION)),
+            *("--udp", str(port), "--host", "127.0.0.1", "--lockstep", "--timeout", "60"),
+            *("--log", str(log_dir), "--quiet", "--no-land"),
+        ]
+        try:
+            out = subprocess.run(cmd, capture_output=True, text=True, timeout=180, cwd=REPO, env=env)
+        finally:
+            stop_vehicle(proc)
+        if not (out.returncode != 0 and "Address already in use" in out.stderr):
+            break
     assert out.returncode == 0, f"{ctrl}/{disturbance}: exit {out.returncode}: {out.stderr[-800:]}"
     return FlightRecord.from_npz(log_dir / "flight.npz"), out.stdout
 

@@ -1,10 +1,10 @@
 """Which form of gradient descent with α = 0.001 (thesis 5.3) fits the gain: full batch or mini-batch?
 
     python -m gains.experiments.bp_convergence [--data gains/data/dataset.npz] [--n 70000]
-                                               [--channels x,phi] [--epochs 1000] [--sgd-epochs 300]
+                                               [--channels x] [--epochs 1000] [--sgd-epochs 300]
                                                [--out docs/figures]
 
-For each channel, on the same first ``n`` training samples (and the full validation split), the
+For each channel, on the same first ``n`` training samples (and the first n·15/70 validation ones), the
 2-16-16-1 network trained by (a) full-batch gradient descent, α = 0.001, ``--epochs`` epochs
 (one step per epoch, MATLAB ``traingd``), (b) plain mini-batch SGD, α = 0.001, batches of 32,
 no momentum, ``--sgd-epochs`` epochs (the shipped ABPSMC trainer), (c) Adam, α = 0.001, batches
@@ -35,7 +35,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, default=DEFAULT_DATA)
     ap.add_argument("--n", type=int, default=70_000)
-    ap.add_argument("--channels", default="x,phi")
+    ap.add_argument("--channels", default="x")
     ap.add_argument("--epochs", type=int, default=1000, help="full-batch GD epochs")
     ap.add_argument("--sgd-epochs", type=int, default=300, help="mini-batch SGD epochs")
     ap.add_argument("--out", type=Path, default=Path("docs/figures"))
@@ -59,6 +59,8 @@ def main(argv: list[str] | None = None) -> int:
         Xtr, ytr = normalised(cd, norm, "train")
         Xva, yva = normalised(cd, norm, "val")
         Xtr, ytr = Xtr[: args.n], ytr[: args.n]
+        n_val = max(1, round(args.n * 15 / 70))  # the 70/15 ratio of the split
+        Xva, yva = Xva[:n_val], yva[:n_val]
         var = float(np.var(yva))
         data = (Xtr, ytr, Xva, yva)
         runs = {
