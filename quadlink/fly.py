@@ -54,6 +54,12 @@ DEFAULT_LAND_SPEED = 0.7
 EXIT_OK, EXIT_FLIGHT_ERROR, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
+#: Lockstep watchdogs [wall s]: the companion gives up after LOCKSTEP_LOST_TIMEOUT without fresh
+#: telemetry, the vehicle's offboard-loss failsafe (COM_OF_LOSS_T) fires LOCKSTEP_FAILSAFE_MARGIN later.
+LOCKSTEP_LOST_TIMEOUT = 2.0
+LOCKSTEP_FAILSAFE_MARGIN = 3.0
+
+
 class FlightError(RuntimeError):
     """A user-facing, one-line failure of the flight (bad option value, vehicle problem)."""
 
@@ -329,6 +335,15 @@ class Flight:
             got = s.param_set("SIM_LOCKSTEP_DT", dt)
             if abs(got - dt) > 1e-6:
                 raise FlightError(f"vehicle kept SIM_LOCKSTEP_DT = {got:g} s, wanted {dt:g} s")
+            # In lockstep no simulated time passes while this host is busy, so a wall-clock stall is
+            # not a link loss: widen both watchdogs (ours first, the vehicle's offboard-loss one after).
+            lost_timeout = max(cfg.lost_timeout, LOCKSTEP_LOST_TIMEOUT)
+            try:
+                s.param_set("COM_OF_LOSS_T", lost_timeout + LOCKSTEP_FAILSAFE_MARGIN)
+            except link.CommandFailedError as exc:
+                self.status.say(f"warning: {exc} (keeping the vehicle's offboard-loss timeout)")
+        else:
+            lost_timeout = cfg.lost_timeout
         try:
             self.land_speed = s.param_read("SIM_LAND_SPEED", timeout=0.2, retries=2)
         except link.CommandFailedError:
@@ -339,7 +354,7 @@ class Flight:
             except link.CommandFailedError as exc:
                 self.status.say(f"warning: {exc} (flying with the vehicle's default rates)")
         self.port = link.MavlinkPort(
-            s, cfg.output, model, scales=scales, lockstep=self.lockstep, lost_timeout=cfg.lost_timeout
+            s, cfg.output, model, scales=scales, lockstep=self.lockstep, lost_timeout=lost_timeout
         )
         self.status.say(
             f"{'lockstep' if self.lockstep else 'real-time'} vehicle; control at {cfg.rate:g} Hz, "
