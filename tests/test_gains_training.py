@@ -90,7 +90,7 @@ def test_bp_backpropagation_equals_autograd() -> None:
     ref = torch.autograd.grad(loss, params)
     with torch.no_grad():
         val, grads = loss_and_grad(params, x, y)
-    assert val == pytest.approx(float(loss), rel=1e-12)
+    assert val == pytest.approx(float(loss.detach()), rel=1e-12)
     for a, b in zip(grads, ref, strict=True):
         torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
 
