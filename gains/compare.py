@@ -381,7 +381,21 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     for c, why in missing.items():
         print(f"quadlink compare: note: {c} not run ({why})", file=sys.stderr)
+    if args.quick and missing:  # the CI check must see every controller, not quietly fewer
+        print(
+            f"quadlink compare: error: --quick needs all controllers; missing {sorted(missing)}",
+            file=sys.stderr,
+        )
+        return 1
     out = Path(args.out)
+    try:  # before any run: an unusable --out must not cost a whole sweep
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        print(f"quadlink compare: error: cannot write to --out {out}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
     command = "quadlink compare" + ("" if not argv else " " + shlex.join(argv))
     if not args.quiet:
         where = f"Dask cluster {args.dask}" if args.dask else f"{args.jobs} worker processes"

@@ -286,10 +286,13 @@ def save(ds: Dataset, path: Path) -> None:
 
 def load(path: Path) -> Dataset:
     """Inverse of :func:`save` (no pickle)."""
-    with np.load(path, allow_pickle=False) as d:
-        meta = json.loads(str(d["meta"]))
-        chans = {}
-        for ch in CHANNELS:
-            parts = [d[f"{ch}__{a}_{n}"] for n in ("train", "val", "test") for a in ("X", "y")]
-            chans[ch] = ChannelData(ch, *parts, float(d[f"{ch}__eta"]))
+    try:
+        with np.load(path, allow_pickle=False) as d:
+            meta = json.loads(str(d["meta"]))
+            chans = {}
+            for ch in CHANNELS:
+                parts = [d[f"{ch}__{a}_{n}"] for n in ("train", "val", "test") for a in ("X", "y")]
+                chans[ch] = ChannelData(ch, *parts, float(d[f"{ch}__eta"]))
+    except (KeyError, ValueError, OSError, EOFError) as exc:  # wrong file kind, truncated, not npz
+        raise ValueError(f"{path}: not a quadlink data set ({type(exc).__name__}: {exc})") from None
     return Dataset(chans, meta)

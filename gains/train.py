@@ -375,6 +375,12 @@ def _main(args: argparse.Namespace, argv: list[str] | None) -> int:
             "check_split_mse": check_metrics(out, method, check_ds),
             "small_regen_test_mse": check_metrics(out, method, small),
         }
+    # check_split.npz was rewritten from this data set: the methods kept from an earlier run must be
+    # re-checked on it, or their logged check metrics would describe another split.
+    for method, sec in report.get("methods", {}).items():
+        if method not in methods and (out / f"{method}.npz").is_file():
+            sec["check_split_mse"] = check_metrics(out, method, check_ds)
+            sec["small_regen_test_mse"] = check_metrics(out, method, small)
     report.update(
         command=command,
         dataset={**{k: v for k, v in data.meta.items() if k != "flights"}, "path": str(data_path)},

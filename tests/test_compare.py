@@ -47,8 +47,8 @@ def test_quick_tables_are_complete_and_finite(quick):
     rows = list(csv.DictReader((out / "summary.csv").open()))
     ctrls = {r["controller"] for r in rows}
     assert {"smc", "asmc"} <= ctrls
-    if ALL_WEIGHTS:  # with the shipped weights every one of the six controllers must be in the table
-        assert ctrls == set(compare.DEFAULT_CONTROLLERS)
+    assert ALL_WEIGHTS, "the network weights ship with the repo"
+    assert ctrls == set(compare.DEFAULT_CONTROLLERS)  # every one of the six controllers is in the table
     assert {r["scenario"] for r in rows} == set(QUICK_SCENARIOS)
     per_cell = 4 * 3 + 4 * 3  # (x, y, z, yaw) × (IAE, ITAE, RMSE) + (U1..U4) × 3 effort metrics
     assert len(rows) == len(QUICK_SCENARIOS) * len(ctrls) * per_cell

@@ -126,7 +126,7 @@ def test_network_controller_flies_stably_with_gains_in_bounds(flights, ctrl: str
     k_min, k_max = _gain_bounds(ctrl)
     g = rec.gains
     assert np.all(g >= k_min - 1e-12) and np.all(g <= k_max + 1e-12)
-    assert np.ptp(g, axis=0).max() > 0  # the gains do vary (they are not a constant SMC gain)
+    assert (np.ptp(g, axis=0) > 0).all()  # every one of the six gains varies (none is a constant SMC gain)
 
 
 @pytest.mark.parametrize("disturbance", DISTURBANCES)

@@ -276,6 +276,7 @@ class OnlineRBFGain:
 
     k = min(η + ŵᵀφ(e, ė), k_max)                      (RBF estimate of the gain, cf. Eq. 4.79)
     ŵ̇ = Γ (φ(e, ė) |s| − σ (ŵ − ŵ₀)),  ŵ ∈ [0, w_max]^M  (Lyapunov-based, σ-modification + projection)
+    with the growth term switched off while η + ŵᵀφ ≥ k_max (projection on the gain, anti-windup)
 
     discretised by forward Euler with the step's dt and then projected (clipped) onto the box.
     ŵ₀ (the initial state and the leakage target) is the box-constrained least-squares fit of
@@ -307,8 +308,12 @@ class OnlineRBFGain:
         if not all(math.isfinite(v) for v in (e, edot, s, dt)):
             return p.k_max
         phi = self.rbf.features_scalar(*self.norm.inputs_scalar(e, edot))
-        k = min(p.eta + float(self.w @ phi), p.k_max)
-        w = self.w + max(dt, 0.0) * p.gamma * (phi * abs(s) - p.sigma * (self.w - self.w0))
+        raw = p.eta + float(self.w @ phi)
+        k = min(raw, p.k_max)
+        # Projection on the gain (anti-windup): while the estimate is at or above k_max the clip
+        # discards any further growth, so only the leakage acts and ŵ cannot wind up.
+        growth = phi * abs(s) if raw < p.k_max else 0.0
+        w = self.w + max(dt, 0.0) * p.gamma * (growth - p.sigma * (self.w - self.w0))
         self.w = np.clip(w, 0.0, p.w_max)  # projection onto the box
         return k
 
