@@ -174,27 +174,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "fly":
             from quadlink.fly import FlyConfig, fly
 
-            cfg = FlyConfig(
-                ctrl=args.ctrl,
-                traj=args.traj,
-                duration=args.duration,
-                rate=args.rate,
-                udp=args.udp,
-                host=args.host,
-                output=args.output,
-                vehicle=args.vehicle,
-                preset=args.preset,
-                signing_key=args.signing_key,
-                log_dir=args.log,
-                lockstep=True if args.lockstep else None,
-                timeout=args.timeout,
-                lost_timeout=args.lost_timeout,
-                sysid=args.sysid,
-                autopilot=args.autopilot,
-                land=not args.no_land,
-                allow_unstable=args.allow_unstable,
-                quiet=args.quiet,
-            )
+            cfg = FlyConfig.from_args(args)
             result = fly(cfg)
         else:
             from quadlink.demo import demo

@@ -95,21 +95,14 @@ def demo(args: argparse.Namespace, out: Any = None) -> FlyResult:
     with open(vehicle_log, "wb") as vlog:
         proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=vlog, stderr=subprocess.STDOUT)
         try:
-            cfg = FlyConfig(
+            cfg = FlyConfig.from_args(
+                args,
                 ctrl=ctrl,
-                traj=args.traj,
-                duration=args.duration,
-                rate=args.rate,
                 udp=port,
                 host="127.0.0.1",
-                output=args.output,
-                vehicle=args.vehicle,
-                preset=args.preset,
                 log_dir=str(log_dir),
                 lockstep=True,
                 timeout=VEHICLE_START_TIMEOUT,
-                allow_unstable=args.allow_unstable,
-                quiet=args.quiet,
             )
             t0 = time.perf_counter()
             result = fly(cfg, out)

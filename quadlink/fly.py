@@ -112,6 +112,24 @@ class FlyConfig:
     allow_unstable: bool = False
     quiet: bool = False
 
+    @classmethod
+    def from_args(cls, args: Any, **overrides: Any) -> FlyConfig:
+        """From parsed ``quadlink fly`` / ``demo`` arguments; options a subcommand lacks keep the
+        defaults above, and ``overrides`` win."""
+        lockstep = getattr(args, "lockstep", False)
+        kw: dict[str, Any] = {
+            name: getattr(args, name)
+            for name in cls.__dataclass_fields__
+            if name not in ("log_dir", "lockstep", "land") and hasattr(args, name)
+        }
+        kw.update(
+            log_dir=getattr(args, "log", None),
+            lockstep=True if lockstep else None,
+            land=not getattr(args, "no_land", False),
+        )
+        kw.update(overrides)
+        return cls(**kw)
+
 
 @dataclass
 class FlyResult:
