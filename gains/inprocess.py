@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from quadlink.control import make_controller
-from quadlink.control.cascade import ControlOutput
+from quadlink.control.api import ControlOutput
 from quadlink.loop import Observation, run
 from quadlink.model import NominalModel
 from quadlink.record import FlightRecord
@@ -64,13 +64,14 @@ class InProcessPort:
 
     def observe(self) -> Observation:
         v = self.vehicle
-        state = v.state.copy()
+        truth = v.state.copy()
+        state = truth
         if self._measure is not None:
-            state = np.asarray(self._measure(state, self.rng, self.sensor_noise), dtype=float)
+            state = np.asarray(self._measure(truth, self.rng, self.sensor_noise), dtype=float)
         if self.log_disturbance:
             self.disturbance.append(v.disturbance_now())
             self.applied.append(np.array(v.applied_u, dtype=float))
-        return Observation(v.t, state)
+        return Observation(v.t, state, truth)
 
     def actuate(self, out: ControlOutput) -> None:
         self.vehicle.step(out.u, self.control_period)

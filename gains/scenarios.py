@@ -98,8 +98,24 @@ _ALL: tuple[Scenario, ...] = (
     ),
 )
 
-SCENARIOS: dict[str, Scenario] = {s.name: s for s in _ALL}
-SCENARIO_NAMES: tuple[str, ...] = tuple(SCENARIOS)
+#: The thesis suite's conditions (``quadlink compare --suite thesis``; the thesis-set network weights are
+#: trained on ASMC flights in them): ideal actuators (the thesis assumes them), the lumped disturbance
+#: scaled so that its attitude peak stays below Table 4.3's η = 0.9 rad/s² (the thesis's assumption
+#: η > Δ): |Δ_φ,θ,ψ| ≤ 1.5 · scale · 3 rad/s² = 0.675 rad/s² (docs/vehicle.md, "Disturbances").
+THESIS_SUITE_DISTURBANCE_SCALE = 0.15
+THESIS_SUITE_SCENARIO = Scenario(
+    "thesis-lumped",
+    f"thesis conditions: ideal actuators, lumped disturbance × {THESIS_SUITE_DISTURBANCE_SCALE:g} "
+    "(attitude peak below η = 0.9)",
+    vehicle={"ideal_actuators": True},
+    sim={"disturbance": "thesis", "disturbance_scale": THESIS_SUITE_DISTURBANCE_SCALE},
+    stochastic=True,
+    main=True,
+)
+
+SCENARIOS: dict[str, Scenario] = {s.name: s for s in (*_ALL, THESIS_SUITE_SCENARIO)}
+#: The scenarios of the default (fronts) comparison.
+SCENARIO_NAMES: tuple[str, ...] = tuple(sc.name for sc in _ALL)
 #: Scenarios of ``--quick``.
 QUICK_SCENARIOS: tuple[str, ...] = ("nominal", "lumped", "beyond-bound")
 

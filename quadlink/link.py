@@ -34,6 +34,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from quadlink import frames  # noqa: E402
+from quadlink.control.api import AttitudeCommand, ControlOutput  # noqa: E402
 from quadlink.loop import Observation  # noqa: E402
 from quadlink.model import NominalModel  # noqa: E402
 
@@ -131,18 +132,18 @@ class CommandFailedError(LinkError):
 def signing_key_bytes(text: str) -> bytes:
     """The 32-byte MAVLink 2 signing key for ``--signing-key TEXT``.
 
-    64 hexadecimal digits are taken as the key itself; anything else is a passphrase hashed with
-    SHA-256 (the convention of MAVProxy's ``signing setup``).
+    64 hexadecimal digits are taken as the key itself; anything else is a passphrase: the SHA-256
+    of its UTF-8 bytes exactly as given, no stripping (MAVProxy's ``signing setup``).  The vehicle
+    applies the same rule (``sim_vehicle.cli.parse_signing_key``; tests/test_signing_rule.py).
     """
-    t = text.strip()
-    if not t:
+    if not text:
         raise ValueError("signing key must not be empty")
-    if len(t) == 64:
+    if len(text) == 64:
         try:
-            return bytes.fromhex(t)
+            return bytes.fromhex(text)
         except ValueError:
             pass
-    return hashlib.sha256(t.encode("utf-8")).digest()
+    return hashlib.sha256(text.encode("utf-8")).digest()
 
 
 @dataclass(frozen=True)
@@ -537,7 +538,7 @@ def actuator_controls(u: np.ndarray, scales: ActuatorScales) -> list[float]:
     controls[0..2] = FRD roll, pitch, yaw torque / scale, clipped to [−1, 1]; controls[3] = U1 / u1_max
     clipped to [0, 1]; controls[4..7] = 0.  Non-finite inputs become 0 (no torque, no thrust).
     """
-    tx, ty, tz = frames.torques_model_to_frd(float(u[1]), float(u[2]), float(u[3]))
+    tx, ty, tz = frames.frd_from_flu((float(u[1]), float(u[2]), float(u[3])))
     c = [tx / scales.u2_max, ty / scales.u3_max, tz / scales.u4_max, float(u[0]) / scales.u1_max]
     c = [v if math.isfinite(v) else 0.0 for v in c]
     return [
@@ -561,7 +562,7 @@ def attitude_setpoint(
     model (``--vehicle FILE``), as a real autopilot's normalized thrust requires.
     """
     angles = [a if math.isfinite(a) else 0.0 for a in (phi_d, theta_d, psi_d)]
-    q = frames.attitude_model_to_ned_quat(*angles)
+    q = frames.ned_quat_from_model(*angles)
     thrust = u1 / max_thrust if math.isfinite(u1) else 0.0
     return q, min(1.0, max(0.0, thrust))
 
@@ -656,9 +657,9 @@ class MavlinkPort:
             self.poll(remaining)
         a, p = self._att, self._pos
         ms = max(a.time_boot_ms, p.time_boot_ms)
-        sample = frames.NedSample(
-            pos_ned=(p.x, p.y, p.z),
-            vel_ned=(p.vx, p.vy, p.vz),
+        sample = frames.NedState(
+            pos=(p.x, p.y, p.z),
+            vel=(p.vx, p.vy, p.vz),
             roll=a.roll,
             pitch=a.pitch,
             yaw=a.yaw,
@@ -683,19 +684,23 @@ class MavlinkPort:
         self._sent_since_observe = True
 
     def actuate(self, out: Any) -> None:
-        """Send one setpoint for ``out`` (a ControlOutput: u (4,) model frame, phi_d, theta_d, psi_d)."""
+        """Send one setpoint for ``out`` (a ``quadlink.control.api.ControlOutput``: ``u`` in actuator
+        mode, ``attitude`` in attitude mode; a missing one is a programming error → ValueError)."""
         mav = self.session.mav
         ts, tc = self.session.target_system or 1, self.session.target_component
         time_usec = max(0, int(round(self.vehicle_time * 1e6)))
         if self.output == "actuator":
             assert self.scales is not None
+            if out.u is None:
+                raise ValueError("--output actuator needs a controller that gives U1..U4")
             msg = mav.set_actuator_control_target_encode(
                 time_usec, 0, ts, tc, actuator_controls(out.u, self.scales)
             )
         else:
-            q, thrust = attitude_setpoint(
-                out.phi_d, out.theta_d, out.psi_d, float(out.u[0]), self.model.max_thrust
-            )
+            a = out.attitude
+            if a is None:
+                raise ValueError("--output attitude needs a controller that gives an attitude command")
+            q, thrust = attitude_setpoint(a.roll, a.pitch, a.yaw, float(a.thrust), self.model.max_thrust)
             msg = mav.set_attitude_target_encode(
                 time_usec // 1000, ts, tc, ATTITUDE_IGNORE_RATES, q, 0.0, 0.0, 0.0, thrust
             )
@@ -703,12 +708,8 @@ class MavlinkPort:
 
     def actuate_idle(self) -> None:
         """Send a do-nothing setpoint (zero thrust and torque, or level attitude at zero thrust)."""
-        self.actuate(_Idle())
+        self.actuate(_IDLE)
 
 
-@dataclass(frozen=True)
-class _Idle:
-    u: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
-    phi_d: float = 0.0
-    theta_d: float = 0.0
-    psi_d: float = 0.0
+#: The do-nothing command: zero thrust and torque, level attitude at zero thrust.
+_IDLE = ControlOutput(np.zeros(4), AttitudeCommand(0.0, 0.0, 0.0, 0.0))

@@ -17,21 +17,35 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from quadlink.control.cascade import Controller, ControlOutput
+from quadlink.control.api import Controller, ControlOutput
 from quadlink.record import FlightRecord
 from quadlink.reference import RefSample
 
 
 @dataclass(frozen=True)
 class Observation:
-    """t [s] vehicle time; state (12,) model frame (NWU/FLU, thesis order, Eq. 3.38)."""
+    """t [s] vehicle time; state (12,) what the controller sees (measured), model frame (NWU/FLU,
+    thesis order, Eq. 3.38); truth (12,) the true state when the port knows it (in-process), else None.
+    """
 
     t: float
     state: np.ndarray
+    truth: np.ndarray | None = None
+
+
+class ObservationLike(Protocol):
+    """What ``observe()`` returns (structural: ``sim_vehicle`` cannot import this module)."""
+
+    @property
+    def t(self) -> float: ...
+    @property
+    def state(self) -> np.ndarray: ...
+    @property
+    def truth(self) -> np.ndarray | None: ...
 
 
 class PlantPort(Protocol):
-    def observe(self) -> Observation: ...
+    def observe(self) -> ObservationLike: ...
 
     def actuate(self, out: ControlOutput) -> None: ...
 
@@ -43,7 +57,7 @@ class Reference(Protocol):
 
 
 #: on_step(tau, observation, ref_sample, output) -> False to stop early (anything else continues)
-StepHook = Callable[[float, Observation, RefSample, ControlOutput], Any]
+StepHook = Callable[[float, ObservationLike, RefSample, ControlOutput], Any]
 
 
 def run(
@@ -74,7 +88,7 @@ def run(
             break
         ref = reference.sample(tau)
         out = controller.update(tau, obs.state, ref)
-        rec.append(tau, obs.state, ref, out)
+        rec.append(tau, obs.state, ref, out, getattr(obs, "truth", None))
         port.actuate(out)
         if on_step is not None and on_step(tau, obs, ref, out) is False:
             break

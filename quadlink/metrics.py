@@ -1,6 +1,8 @@
 """Flight metrics (Table 6.1 and the effort/chattering comparison of issue 3), from a FlightRecord.
 
-Per axis x, y, z, yaw (error = actual − reference; yaw wrapped to [−π, π)):
+Per axis x, y, z, yaw (error = actual − reference; yaw wrapped to [−π, π)), where "actual" is the
+*true* state when the record has it (in-process runs, ``source="truth"``) and the state the
+controller saw otherwise (``source="measured"``; over MAVLink that is the vehicle's telemetry):
   IAE = ∫|e| dt,  ITAE = ∫ t·|e| dt,  RMSE = sqrt(mean e²).
 Per input U1..U4 (U1 taken about the hover thrust m·g, the others about 0):
   ∫U² dt,  ∫|U| dt,  chattering index TV = Σ|U[n+1] − U[n]| (total variation).
@@ -48,6 +50,7 @@ class FlightMetrics:
     saturated_fraction: float
     held_steps: int
     torques_sent: bool = True  # False with --output attitude: U2..U4 are the vehicle's own
+    source: str = "measured"  # which state the tracking errors use: "truth" or "measured"
 
 
 def _hold_dt(t: np.ndarray) -> np.ndarray:
@@ -59,9 +62,21 @@ def _hold_dt(t: np.ndarray) -> np.ndarray:
     return np.append(d, np.median(d))
 
 
-def tracking_errors(rec: FlightRecord) -> np.ndarray:
-    """(N, 4) errors x, y, z, yaw of the record (actual − reference)."""
-    st, ref = rec.state, rec.ref
+def resolve_source(rec: FlightRecord, source: str = "auto") -> str:
+    """ "truth" or "measured": ``auto`` takes the true state when every step has one."""
+    if source not in ("auto", "truth", "measured"):
+        raise ValueError(f"source must be auto, truth or measured, got {source!r}")
+    if source == "auto":
+        return "truth" if rec.has_truth() else "measured"
+    if source == "truth" and not rec.has_truth():
+        raise ValueError("the record has no true state (source='truth')")
+    return source
+
+
+def tracking_errors(rec: FlightRecord, source: str = "auto") -> np.ndarray:
+    """(N, 4) errors x, y, z, yaw of the record (actual − reference), actual = ``source`` state."""
+    st = rec.truth if resolve_source(rec, source) == "truth" else rec.state
+    ref = rec.ref
     e = np.empty((len(rec), 4))
     e[:, 0] = st[:, 0] - ref[:, 0]
     e[:, 1] = st[:, 2] - ref[:, 1]
@@ -71,17 +86,18 @@ def tracking_errors(rec: FlightRecord) -> np.ndarray:
 
 
 def compute_metrics(
-    rec: FlightRecord, hover_thrust: float | None = None, t_from: float = 0.0
+    rec: FlightRecord, hover_thrust: float | None = None, t_from: float = 0.0, source: str = "auto"
 ) -> FlightMetrics:
     """Metrics of ``rec`` over t ≥ ``t_from`` [s].  hover_thrust [N] defaults to rec.meta["hover_thrust"]
-    (else 1.1 kg × 9.81, Table 4.1)."""
+    (else 1.1 kg × 9.81, Table 4.1); source: "truth", "measured" or "auto" (:func:`resolve_source`)."""
     if len(rec) == 0:
         raise ValueError("flight record is empty")
     hover = hover_thrust if hover_thrust is not None else float(rec.meta.get("hover_thrust", 1.1 * 9.81))
     sel = rec.t >= t_from
     t = rec.t[sel]
     dt = _hold_dt(t)
-    e = tracking_errors(rec)[sel]
+    src = resolve_source(rec, source)
+    e = tracking_errors(rec, src)[sel]
     axes = {
         name: AxisMetrics(
             iae=float(np.sum(np.abs(e[:, i]) * dt)),
@@ -107,6 +123,7 @@ def compute_metrics(
         float(np.mean(rec.saturated[sel])),
         int(np.sum(rec.held[sel])),
         torques_sent=rec.meta.get("output") != "attitude",
+        source=src,
     )
 
 

@@ -84,7 +84,9 @@ def parse_endpoint(text: str) -> tuple[str, int]:
 
 
 def parse_signing_key(text: str) -> bytes:
-    """64 hex digits → the 32-byte key; anything else is a passphrase → SHA-256 (as MAVProxy does)."""
+    """64 hex digits → the 32-byte key; anything else is a passphrase: SHA-256 of its UTF-8 bytes
+    exactly as given, no stripping (MAVProxy's ``signing setup``).  The companion applies the same
+    rule (``quadlink.link.signing_key_bytes``; tests/test_signing_rule.py)."""
     if not text:
         raise argparse.ArgumentTypeError("signing key must not be empty")
     if len(text) == 64:
@@ -92,7 +94,7 @@ def parse_signing_key(text: str) -> bytes:
             return bytes.fromhex(text)
         except ValueError:
             pass
-    return hashlib.sha256(text.encode()).digest()
+    return hashlib.sha256(text.encode("utf-8")).digest()
 
 
 def _home(text: str) -> tuple[float, float, float]:

@@ -77,7 +77,7 @@ def decode_actuator_target(
         return "out_of_range"
     c = [min(max(x, -1.0), 1.0) for x in c[:3]] + [min(max(c[3], 0.0), 1.0)]
     tau_frd = (c[0] * scales[1], c[1] * scales[2], c[2] * scales[3])
-    tau_m = frames.model_torques_from_frd(*tau_frd)
+    tau_m = frames.flu_from_frd(tau_frd)
     return ActuatorSetpoint(np.array([c[3] * scales[0], *tau_m], dtype=float))
 
 
@@ -103,7 +103,7 @@ def decode_attitude_target(
         if abs(norm - 1.0) > QUAT_NORM_TOL:
             return "non_unit_quaternion"
         qv = [x / norm for x in qv]
-        angles = frames.model_attitude_from_ned_quat(tuple(qv))
+        angles = frames.model_euler_from_ned_quat((qv[0], qv[1], qv[2], qv[3]))
     r = [float(x) if used else 0.0 for x, used in zip(rates, rate_used, strict=True)]
     if not all(math.isfinite(x) for x in r):
         return "non_finite"

@@ -49,32 +49,32 @@ def heartbeat(mav: mavlink.MAVLink, base_mode: int, custom_mode: int, system_sta
 
 
 def attitude(mav: mavlink.MAVLink, t: float, state: np.ndarray):
-    tm = frames.telemetry_from_state(state)
-    return mav.attitude_encode(ms(t), tm.roll, tm.pitch, tm.yaw, tm.rollspeed, tm.pitchspeed, tm.yawspeed)
+    tm = frames.ned_state_from_model(state)
+    return mav.attitude_encode(ms(t), tm.roll, tm.pitch, tm.yaw, tm.p, tm.q, tm.r)
 
 
 def attitude_quaternion(mav: mavlink.MAVLink, t: float, state: np.ndarray):
-    tm = frames.telemetry_from_state(state)
-    w, x, y, z = tm.quat
-    return mav.attitude_quaternion_encode(ms(t), w, x, y, z, tm.rollspeed, tm.pitchspeed, tm.yawspeed)
+    tm = frames.ned_state_from_model(state)
+    w, x, y, z = tm.quaternion()
+    return mav.attitude_quaternion_encode(ms(t), w, x, y, z, tm.p, tm.q, tm.r)
 
 
 def local_position_ned(mav: mavlink.MAVLink, t: float, state: np.ndarray):
-    tm = frames.telemetry_from_state(state)
-    return mav.local_position_ned_encode(ms(t), *tm.pos_ned, *tm.vel_ned)
+    tm = frames.ned_state_from_model(state)
+    return mav.local_position_ned_encode(ms(t), *tm.pos, *tm.vel)
 
 
 def global_position_int(mav: mavlink.MAVLink, t: float, state: np.ndarray, cfg: SimConfig):
     """Home + local NED offset on a flat Earth: lat/lon [degE7], alt / relative_alt [mm], v [cm/s]."""
-    tm = frames.telemetry_from_state(state)
-    n, e, d = tm.pos_ned
+    tm = frames.ned_state_from_model(state)
+    n, e, d = tm.pos
     lat = cfg.home_lat + math.degrees(n / EARTH_RADIUS_M)
     coslat = max(math.cos(math.radians(cfg.home_lat)), 1e-6)
     lon = cfg.home_lon + math.degrees(e / (EARTH_RADIUS_M * coslat))
     lat_i = int(max(-900000000, min(900000000, round(lat * 1e7))))
     lon_i = int(round(((lon + 180.0) % 360.0 - 180.0) * 1e7))
     hdg = int(round(math.degrees(tm.yaw) * 100.0)) % 36000
-    vn, ve, vd = tm.vel_ned
+    vn, ve, vd = tm.vel
     return mav.global_position_int_encode(
         ms(t),
         lat_i,

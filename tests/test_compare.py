@@ -13,6 +13,7 @@ from gains import compare, compare_tables
 from gains.compare_report import claim_results
 from gains.scenarios import QUICK_SCENARIOS, SCENARIO_NAMES, SCENARIOS, write_vehicle_file
 from gains.sweep import RunResult, RunSpec, divergence, make_executor, run_one, run_sweep
+from quadlink.control.api import AttitudeCommand, ControlOutput
 from quadlink.control.params import get_preset
 from quadlink.record import FlightRecord
 from sim_vehicle.params import load_vehicle_file
@@ -126,11 +127,9 @@ def test_divergence_detection():
 
     ref = make_reference("hover")
 
-    class Out:
-        u = np.array([10.8, 0, 0, 0])
-        phi_d = theta_d = psi_d = 0.0
-        gains = s = e = edot = u_l = np.zeros(6)
-        saturated = held = False
+    out = ControlOutput(
+        np.array([10.8, 0, 0, 0]), AttitudeCommand(0.0, 0.0, 0.0, 10.8), {"gains": np.zeros(6)}
+    )
 
     def record(bad_at: int, kind: str) -> FlightRecord:
         rec = FlightRecord()
@@ -144,7 +143,7 @@ def test_divergence_detection():
                     st[0] = 11.0
                 else:
                     st[6] = 1.5
-            rec.append(0.1 * i, st, ref.sample(0.1 * i), Out())
+            rec.append(0.1 * i, st, ref.sample(0.1 * i), out)
         return rec
 
     assert divergence(record(99, "nan")) is None

@@ -117,8 +117,10 @@ def test_hover_equilibrium_thrust(name):
     state[4], state[6], state[8] = 2.0, phi, theta
     out = c.update(0.0, state, _ref())
     assert out.u[0] == pytest.approx(m.mass * m.g / (math.cos(phi) * math.cos(theta)))  # Eq. 4.46, e = 0
-    assert np.allclose(out.e[:3], 0.0) and out.phi_d_raw == pytest.approx(0.0, abs=1e-12)
-    assert out.theta_d_raw == pytest.approx(0.0, abs=1e-12)
+    assert np.allclose(out.diagnostics["e"][:3], 0.0) and out.diagnostics["phi_d_raw"] == pytest.approx(
+        0.0, abs=1e-12
+    )
+    assert out.diagnostics["theta_d_raw"] == pytest.approx(0.0, abs=1e-12)
 
 
 def test_cascade_level_hover_is_exact_equilibrium():
@@ -136,11 +138,11 @@ def test_position_error_tilts_the_right_way():
     state = np.zeros(12)
     state[0], state[4] = -1.0, 2.0
     out = c.update(0.0, state, _ref())
-    assert out.theta_d_raw > 0 and abs(out.phi_d_raw) < 1e-12
+    assert out.diagnostics["theta_d_raw"] > 0 and abs(out.diagnostics["phi_d_raw"]) < 1e-12
     state[0], state[2] = 0.0, -1.0  # 1 m east (−y in NWU) of the reference → ÿ > 0 → φ_d < 0 (Eq. 4.24)
     c.reset()
     out = c.update(0.0, state, _ref())
-    assert out.phi_d_raw < 0
+    assert out.diagnostics["phi_d_raw"] < 0
 
 
 finite_or_not = st.one_of(
@@ -164,7 +166,7 @@ def test_no_nan_out_on_adversarial_states(state, refv, name, preset):
         assert np.isfinite(out.u).all()
         assert 0.0 <= out.u[0] <= lim[0] + 1e-9
         assert all(abs(out.u[i]) <= lim[i] + 1e-9 for i in (1, 2, 3))
-        assert np.isfinite(out.gains).all()
+        assert np.isfinite(out.diagnostics["gains"]).all()
         if not (np.isfinite(s).all() and np.isfinite(ref.pos).all() and math.isfinite(ref.yaw)):
             assert out.held
     # after garbage, a good state is flown normally again

@@ -216,14 +216,12 @@ def test_attitude_output_checks_only_the_position_channels(capsys):
 
 
 def test_attitude_mode_table_marks_the_torques_not_sent():
+    from quadlink.control.api import AttitudeCommand, ControlOutput
     from quadlink.metrics import compute_metrics, format_metrics
     from quadlink.record import FlightRecord
 
-    class Out:
-        u = np.array([10.8, 0.01, -0.02, 0.0])
-        phi_d = theta_d = psi_d = 0.0
-        gains = s = e = edot = u_l = np.zeros(6)
-        saturated = held = False
+    att = AttitudeCommand(0.0, 0.0, 0.0, 10.8)
+    out = ControlOutput(np.array([10.8, 0.01, -0.02, 0.0]), att, {"gains": np.zeros(6)})
 
     class Ref:
         pos, vel, acc = (0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
@@ -233,7 +231,7 @@ def test_attitude_mode_table_marks_the_torques_not_sent():
     for output in ("actuator", "attitude"):
         rec = FlightRecord(meta={"output": output})
         for k in range(10):
-            rec.append(0.004 * k, np.zeros(12), Ref, Out)
+            rec.append(0.004 * k, np.zeros(12), Ref, out)
         tables[output] = format_metrics(compute_metrics(rec))
     assert "n/a" not in tables["actuator"]
     rows = [ln for ln in tables["attitude"].splitlines() if ln.split()[1:2] in (["U2"], ["U3"], ["U4"])]

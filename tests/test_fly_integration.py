@@ -203,7 +203,7 @@ def test_asmc_attitude_output_uses_the_vehicle_inner_loop(long_flights):
     30 s of the thesis trajectory (take-off, yaw pulse, 10 s of the circle, which needs roll and pitch).
 
     A roll or a pitch sign error in the setpoint quaternion diverges by > 100 m in y or x here
-    (checked by flipping phi or theta in ``frames.attitude_model_to_ned_quat``), far outside the bounds.
+    (checked by flipping phi or theta in ``frames.ned_quat_from_model``), far outside the bounds.
     """
     res = long_flights["asmc-attitude"]
     rec = res.record

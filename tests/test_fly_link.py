@@ -15,6 +15,7 @@ from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from quadlink import frames, link  # noqa: E402
+from quadlink.control.api import AttitudeCommand, ControlOutput  # noqa: E402
 from quadlink.model import NominalModel  # noqa: E402
 
 
@@ -49,10 +50,10 @@ class FakeVehicle:
         )
 
     def state(self, ms: int, s: np.ndarray):
-        n = frames.ned_from_model_state(s)
+        n = frames.ned_state_from_model(s)
         return (
             self.mav.attitude_encode(ms, n.roll, n.pitch, n.yaw, n.p, n.q, n.r),
-            self.mav.local_position_ned_encode(ms, *n.pos_ned, *n.vel_ned),
+            self.mav.local_position_ned_encode(ms, *n.pos, *n.vel),
         )
 
     def recv(self) -> list:
@@ -141,11 +142,7 @@ def test_actuator_setpoint_scaling_and_signs(pair):
     scales = link.ActuatorScales(21.58, 1.0, 1.0, 0.1)
     port = link.MavlinkPort(session, "actuator", NominalModel(), scales=scales)
 
-    class Out:
-        u = np.array([10.79, 0.5, 0.25, 0.05])
-        phi_d = theta_d = psi_d = 0.0
-
-    port.actuate(Out())
+    port.actuate(ControlOutput(np.array([10.79, 0.5, 0.25, 0.05]), None))
     (msg,) = veh.recv()
     assert msg.get_type() == "SET_ACTUATOR_CONTROL_TARGET"
     assert (msg.target_system, msg.target_component, msg.group_mlx) == (1, 1, 0)
@@ -166,15 +163,11 @@ def test_attitude_setpoint_quaternion_and_thrust(pair):
     model = NominalModel()
     port = link.MavlinkPort(session, "attitude", model)
 
-    class Out:
-        u = np.array([model.hover_thrust, 0.0, 0.0, 0.0])
-        phi_d, theta_d, psi_d = 0.1, 0.2, 0.3
-
-    port.actuate(Out())
+    port.actuate(ControlOutput(None, AttitudeCommand(0.1, 0.2, 0.3, model.hover_thrust)))
     (msg,) = veh.recv()
     assert msg.get_type() == "SET_ATTITUDE_TARGET"
     assert msg.type_mask == link.ATTITUDE_IGNORE_RATES
-    np.testing.assert_allclose(msg.q, frames.attitude_model_to_ned_quat(0.1, 0.2, 0.3), atol=1e-6)
+    np.testing.assert_allclose(msg.q, frames.ned_quat_from_model(0.1, 0.2, 0.3), atol=1e-6)
     assert msg.thrust == pytest.approx(model.hover_thrust / model.max_thrust, rel=1e-6)
     roll, pitch, yaw = frames.euler_from_quat(msg.q)
     assert (roll, pitch, yaw) == pytest.approx((0.1, -0.2, -0.3), abs=1e-6)

@@ -24,7 +24,7 @@ import numpy as np
 
 from gains.inprocess import InProcessPort, simulate
 from quadlink.control import get_preset, make_controller
-from quadlink.control.cascade import ControlOutput
+from quadlink.control.api import ControlOutput
 from quadlink.control.stability import channel_rates, max_loop_delay, stability_table
 from quadlink.loop import Observation, PlantPort, run
 from quadlink.metrics import compute_metrics, tracking_errors

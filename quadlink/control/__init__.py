@@ -1,6 +1,7 @@
 """Chapter 4's sliding-mode cascade (pure control laws, no I/O) and its pluggable modulation gains."""
 
-from quadlink.control.cascade import CascadeController, Controller, ControlOutput, input_limits
+from quadlink.control.api import AttitudeCommand, ChannelLaw, ChannelOutput, Controller, ControlOutput
+from quadlink.control.cascade import CascadeController, input_limits
 from quadlink.control.factory import (
     build_controller,
     controller_names,
@@ -18,6 +19,9 @@ from quadlink.reference import RefSample
 
 __all__ = [
     "CHANNELS",
+    "AttitudeCommand",
+    "ChannelLaw",
+    "ChannelOutput",
     "PRESET_NAMES",
     "CascadeController",
     "ControlOutput",

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 
-from quadlink.control.smc_law import ChannelOutput, SlidingModeChannel
+from quadlink.control.api import ChannelLaw, ChannelOutput
 
 
 class AltitudeLaw:
@@ -16,7 +16,7 @@ class AltitudeLaw:
 
     __slots__ = ("channel", "mass", "g", "min_tilt_cos")
 
-    def __init__(self, channel: SlidingModeChannel, mass: float, g: float, min_tilt_cos: float) -> None:
+    def __init__(self, channel: ChannelLaw, mass: float, g: float, min_tilt_cos: float) -> None:
         self.channel = channel
         self.mass = mass
         self.g = g

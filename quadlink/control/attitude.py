@@ -12,7 +12,7 @@ wrapped to [−π, π) so a reference across ±π does not command a full turn.
 
 from __future__ import annotations
 
-from quadlink.control.smc_law import ChannelOutput, SlidingModeChannel
+from quadlink.control.api import ChannelLaw, ChannelOutput
 from quadlink.frames import wrap_pi
 from quadlink.model import NominalModel
 
@@ -24,9 +24,9 @@ class AttitudeLaw:
 
     def __init__(
         self,
-        roll: SlidingModeChannel,
-        pitch: SlidingModeChannel,
-        yaw: SlidingModeChannel,
+        roll: ChannelLaw,
+        pitch: ChannelLaw,
+        yaw: ChannelLaw,
         model: NominalModel,
     ) -> None:
         self.roll, self.pitch, self.yaw = roll, pitch, yaw

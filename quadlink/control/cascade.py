@@ -18,12 +18,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
-from typing import Protocol
 
 import numpy as np
 
 from quadlink.control.altitude import AltitudeLaw
+from quadlink.control.api import AttitudeCommand, ChannelLaw, Controller, ControlOutput
 from quadlink.control.attitude import AttitudeLaw
 from quadlink.control.desired_attitude import CommandFilter, desired_attitude
 from quadlink.control.modulation_gain import ModulationGain
@@ -32,6 +31,8 @@ from quadlink.control.position import PositionLaw
 from quadlink.control.smc_law import SlidingModeChannel
 from quadlink.model import NominalModel
 from quadlink.reference import RefSample
+
+__all__ = ["CascadeController", "ControlOutput", "Controller", "input_limits"]
 
 #: Longest step [s] the controller integrates its internal states over (a stalled link must not
 #: make one huge adaptation step).
@@ -54,44 +55,6 @@ def _inside(values: list[float], envelope: tuple[float, ...]) -> bool:
     return all(abs(v) <= b for v, b in zip(values, envelope, strict=True))
 
 
-@dataclass
-class ControlOutput:
-    """One controller step (model frame, SI).
-
-    u (4,): U1 [N], U2, U3, U4 [N·m] after saturation; phi_d, theta_d [rad]: the filtered desired
-    roll and pitch the attitude loop tracks; psi_d [rad]; gains (6,): k of the channels x, y, z, φ,
-    θ, ψ; s, e, edot, u_l (6,): sliding variable, error, error rate and equivalent control per
-    channel (u_l in the channel's input units: τ dimensionless, U1 N, U2..U4 N·m); phi_d_raw,
-    theta_d_raw [rad]: Eq. 4.25/4.26 before the filter; saturated: an input was clipped to the
-    vehicle's limits or the tilt limit was hit; held: the state or reference was not finite, so the
-    last good command (or hover thrust) is repeated and nothing was updated.
-    """
-
-    u: np.ndarray
-    phi_d: float
-    theta_d: float
-    psi_d: float
-    gains: np.ndarray
-    s: np.ndarray
-    e: np.ndarray
-    edot: np.ndarray = field(default_factory=lambda: np.zeros(6))
-    u_l: np.ndarray = field(default_factory=lambda: np.zeros(6))
-    phi_d_raw: float = 0.0
-    theta_d_raw: float = 0.0
-    saturated: bool = False
-    held: bool = False
-
-
-class Controller(Protocol):
-    """What the flight loop needs from a controller."""
-
-    name: str
-
-    def update(self, t: float, state: np.ndarray, ref: RefSample) -> ControlOutput: ...
-
-    def reset(self) -> None: ...
-
-
 def input_limits(model: NominalModel) -> tuple[float, float, float, float]:
     """Bounds of |U1..U4| the nominal vehicle can produce [N, N·m] (Eq. 3.19/3.23).
 
@@ -108,8 +71,16 @@ class CascadeController:
 
     model: nominal model (never the simulator's truth); channels: (β, μ, ε) for x, y, z, φ, θ, ψ;
     gains: the six :class:`ModulationGain` objects; cmd_filter_wn [rad/s]; max_tilt [rad];
-    u1_min_frac: floor of U1 as a fraction of m·g when the position loop divides by it.
+    u1_min_frac: floor of U1 as a fraction of m·g when the position loop divides by it;
+    laws: six :class:`~quadlink.control.api.ChannelLaw` objects instead of SMC channels built from
+    ``channels`` and ``gains`` (then those two may be empty).
+
+    Diagnostics of every step (``ControlOutput.diagnostics``): ``gains``, ``s``, ``e``, ``edot``,
+    ``u_l`` (6 each, channels x, y, z, φ, θ, ψ), ``phi_d_raw``, ``theta_d_raw`` (Eq. 4.25/4.26
+    before the command filter) [rad].
     """
+
+    outputs: frozenset[str] = frozenset({"actuator", "attitude"})
 
     def __init__(
         self,
@@ -121,15 +92,22 @@ class CascadeController:
         max_tilt: float,
         u1_min_frac: float = 0.1,
         name: str = "cascade",
+        laws: Sequence[ChannelLaw] | None = None,
     ) -> None:
-        if len(channels) != 6 or len(gains) != 6:
-            raise ValueError(
-                "the cascade needs 6 channel parameter sets and 6 gains (x, y, z, phi, theta, psi)"
-            )
+        if laws is not None:
+            if len(laws) != 6:
+                raise ValueError("the cascade needs 6 channel laws (x, y, z, phi, theta, psi)")
+            ch = list(laws)
+        else:
+            if len(channels) != 6 or len(gains) != 6:
+                raise ValueError(
+                    "the cascade needs 6 channel parameter sets and 6 gains (x, y, z, phi, theta, psi)"
+                )
+            ch = [SlidingModeChannel(p, g) for p, g in zip(channels, gains, strict=True)]
         self.name = name
         self.model = model
         self.gains = tuple(gains)
-        ch = [SlidingModeChannel(p, g) for p, g in zip(channels, gains, strict=True)]
+        self.laws = tuple(ch)
         self.max_tilt = max_tilt
         self.altitude = AltitudeLaw(ch[2], model.mass, model.g, math.cos(max_tilt) ** 2)
         self.position = PositionLaw(ch[0], ch[1], model.mass, u1_min_frac * model.hover_thrust)
@@ -150,16 +128,17 @@ class CascadeController:
         self._u_prev = np.array([self.model.hover_thrust, 0.0, 0.0, 0.0])
 
     def _held(self) -> ControlOutput:
-        if self._last is not None:
-            last = self._last
-            return ControlOutput(
-                last.u.copy(), last.phi_d, last.theta_d, last.psi_d, last.gains.copy(),
-                last.s.copy(), last.e.copy(), last.edot.copy(), last.u_l.copy(),
-                last.phi_d_raw, last.theta_d_raw, saturated=True, held=True,
-            )  # fmt: skip
+        last = self._last
+        if last is not None and last.u is not None:
+            return ControlOutput(last.u.copy(), last.attitude, last.diagnostics, saturated=True, held=True)
         z6 = np.zeros(6)
-        u = np.array([self.model.hover_thrust, 0.0, 0.0, 0.0])
-        return ControlOutput(u, 0.0, 0.0, 0.0, z6.copy(), z6.copy(), z6.copy(), saturated=True, held=True)
+        hover = self.model.hover_thrust
+        diag: dict[str, float | np.ndarray] = {
+            "gains": z6, "s": z6, "e": z6, "edot": z6, "u_l": z6, "phi_d_raw": 0.0, "theta_d_raw": 0.0,
+        }  # fmt: skip
+        return ControlOutput(
+            np.array([hover, 0.0, 0.0, 0.0]), AttitudeCommand(0.0, 0.0, 0.0, hover), diag, True, True
+        )
 
     def update(self, t: float, state: np.ndarray, ref: RefSample) -> ControlOutput:
         """One step at flight time t [s] from the model-frame state (12,) and the reference sample."""
@@ -211,23 +190,21 @@ class CascadeController:
         u4 = min(max(o_psi.u, -u4_max), u4_max)
         sat = sat or tilt_clamped or u2 != o_phi.u or u3 != o_th.u or u4 != o_psi.u
         chans = (ox, oy, oz, o_phi, o_th, o_psi)
-        out = ControlOutput(
-            u=np.array([u1, u2, u3, u4]),
-            phi_d=phi_ref[0],
-            theta_d=th_ref[0],
-            psi_d=rv[9],
-            gains=np.array([c.k for c in chans]),
-            s=np.array([c.s for c in chans]),
-            e=np.array([c.e for c in chans]),
-            edot=np.array([c.edot for c in chans]),
-            u_l=np.array([c.u_l for c in chans]),
-            phi_d_raw=phi_raw,
-            theta_d_raw=th_raw,
-            saturated=bool(sat),
-        )
-        if not (np.isfinite(out.u).all() and np.isfinite(out.gains).all()):  # never output NaN regardless
+        gains = np.array([c.k for c in chans])
+        diag: dict[str, float | np.ndarray] = {
+            "gains": gains,
+            "s": np.array([c.s for c in chans]),
+            "e": np.array([c.e for c in chans]),
+            "edot": np.array([c.edot for c in chans]),
+            "u_l": np.array([c.u_l for c in chans]),
+            "phi_d_raw": phi_raw,
+            "theta_d_raw": th_raw,
+        }
+        u = np.array([u1, u2, u3, u4])
+        out = ControlOutput(u, AttitudeCommand(phi_ref[0], th_ref[0], rv[9], u1), diag, bool(sat))
+        if not (np.isfinite(u).all() and np.isfinite(gains).all()):  # never output NaN regardless
             return self._held()
         self._t_prev = t
-        self._u_prev = out.u
+        self._u_prev = u
         self._last = out
         return out

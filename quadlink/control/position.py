@@ -6,7 +6,7 @@ f = 0, input gain U1/m, where U1 is the altitude law's output of the same step.
 
 from __future__ import annotations
 
-from quadlink.control.smc_law import ChannelOutput, SlidingModeChannel
+from quadlink.control.api import ChannelLaw, ChannelOutput
 
 
 class PositionLaw:
@@ -14,7 +14,7 @@ class PositionLaw:
 
     __slots__ = ("x", "y", "mass", "u1_min")
 
-    def __init__(self, x: SlidingModeChannel, y: SlidingModeChannel, mass: float, u1_min: float) -> None:
+    def __init__(self, x: ChannelLaw, y: ChannelLaw, mass: float, u1_min: float) -> None:
         self.x = x
         self.y = y
         self.mass = mass

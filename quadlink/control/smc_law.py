@@ -12,26 +12,15 @@ asked *after* u_l is known (the adaptive laws use |u_l|, Eq. 4.71).
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
+from quadlink.control.api import ChannelOutput
 from quadlink.control.modulation_gain import ModulationGain
 from quadlink.control.params import ChannelParams
 from quadlink.control.sliding_surface import sat, sliding_surface
 
 
-class ChannelOutput(NamedTuple):
-    """One channel's step: input u, its equivalent part u_l (input units), gain k, s, e, ė."""
-
-    u: float
-    u_l: float
-    k: float
-    s: float
-    e: float
-    edot: float
-
-
 class SlidingModeChannel:
-    """One SMC channel with a pluggable modulation gain.  Pure: no I/O, state only in the gain."""
+    """One SMC channel with a pluggable modulation gain (a ``ChannelLaw``).  Pure: no I/O, state only
+    in the gain."""
 
     __slots__ = ("beta", "mu", "eps", "gain")
 
