@@ -7,11 +7,16 @@ defaults (Table 4.1) or from ``--vehicle FILE`` (TOML, keys as the field names b
 from __future__ import annotations
 
 import math
-import tomllib
+import sys
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # Python 3.10: the backport (a dependency there)
+    import tomli as tomllib
 
 
 class ModelFileError(ValueError):
