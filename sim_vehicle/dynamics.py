@@ -31,6 +31,7 @@ interpreter (the benchmark's baseline and the consistency test's reference).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
@@ -43,13 +44,18 @@ from sim_vehicle.params import ConfigError, SimConfig, VehicleParams
 #: Layout of the kernel's output vector: lumped Δ (6), wind (3), held flag, derivative (16).
 OUT_DIST, OUT_WIND, OUT_HELD, OUT_DERIV = 0, 6, 9, 10
 OUT_LEN = 26
+#: Layout of the kernel's ground-contact state (kept between calls): touchdown count, then the
+#: last touchdown's time [s], vertical speed [m/s], horizontal speed [m/s], tilt [rad], largest
+#: tilt since the last rest [rad], hard flag; then the running min of cos(tilt) since the last rest.
+G_COUNT, G_T, G_VZ, G_VH, G_TILT, G_MAX_TILT, G_HARD, G_AIR_COS = range(8)
+G_LEN = 8
 #: Net upward acceleration [m/s²] up to which a vehicle on the ground stays held (so that U1 = m·g
 #: exactly, which may round to ±1e-15 m/s², does not creep off the ground).
 GROUND_EPS = 1e-9
 
 
 @njit(cache=True)
-def integrate(y12, w4, n, step0, prm, A, u_in, w_cmd, lump, wind_x, turb_c, noise, gusts, out):
+def integrate(y12, w4, n, step0, prm, A, u_in, w_cmd, lump, wind_x, turb_c, noise, gusts, gnd, out):
     """Integrate ``n`` RK4 steps of Eq. 3.39 in place; write diagnostics at the end time to ``out``.
 
     y12 (12,) state, w4 (4,) rotor speeds [rad/s] (both updated); step0 global index of the first
@@ -57,8 +63,8 @@ def integrate(y12, w4, n, step0, prm, A, u_in, w_cmd, lump, wind_x, turb_c, nois
     allocation; u_in (4,) applied U when the motor lag is off; w_cmd (4,) commanded speeds (lag
     target); lump (6, 10) lumped profile rows; wind_x (8,) turbulence state + held wind vector
     (updated); turb_c (24,) turbulence coefficients; noise (k, 5) unit white noise, one row per
-    turbulence update in this call; gusts (k, 5) gust events;
-    out (OUT_LEN,) → Δ(t_end) (6), wind (3), held flag, derivative at the end (16).
+    turbulence update in this call; gusts (k, 5) gust events; gnd (G_LEN,) ground-contact state
+    (updated); out (OUT_LEN,) → Δ(t_end) (6), wind (3), held flag, derivative at the end (16).
     """
     m, g, Ix, Iy, Iz, Ir = prm[0], prm[1], prm[2], prm[3], prm[4], prm[5]
     tau, cd, dt = prm[6], prm[7], prm[8]
@@ -72,6 +78,8 @@ def integrate(y12, w4, n, step0, prm, A, u_in, w_cmd, lump, wind_x, turb_c, nois
     a_phi, a_theta, a_psi = (Iy - Iz) / Ix, (Iz - Ix) / Iy, (Ix - Iy) / Iz
     ir_x, ir_y = Ir / Ix, Ir / Iy
     inv_tau = 1.0 / tau if lag else 0.0
+    gear_speed, gear_tilt = prm[15], prm[16]
+    touchdowns = 0  # in this call
     y = np.empty(16)
     ys = np.empty(16)
     kc = np.zeros(16)
@@ -124,6 +132,29 @@ def integrate(y12, w4, n, step0, prm, A, u_in, w_cmd, lump, wind_x, turb_c, nois
                 for j in range(16):
                     y[j] += dt / 6.0 * (acc[j] + kc[j])
                 if y[Z] < 0.0:
+                    # ---- touchdown: the step reached the ground from the air; report the impact
+                    vz = max(-y[ZD], 0.0)
+                    vh = math.hypot(y[XD], y[YD])
+                    tilt = math.acos(min(max(math.cos(y[PHI]) * math.cos(y[THETA]), -1.0), 1.0))
+                    max_tilt = max(math.acos(min(max(gnd[G_AIR_COS], -1.0), 1.0)), tilt)
+                    hard = 1.0 if (vz > gear_speed or tilt > gear_tilt) else 0.0
+                    if touchdowns == 0:
+                        gnd[G_VZ], gnd[G_VH], gnd[G_TILT], gnd[G_MAX_TILT], gnd[G_HARD] = (
+                            vz,
+                            vh,
+                            tilt,
+                            max_tilt,
+                            hard,
+                        )
+                    else:  # several in one call: one report, the largest of each quantity
+                        gnd[G_VZ] = max(gnd[G_VZ], vz)
+                        gnd[G_VH] = max(gnd[G_VH], vh)
+                        gnd[G_TILT] = max(gnd[G_TILT], tilt)
+                        gnd[G_MAX_TILT] = max(gnd[G_MAX_TILT], max_tilt)
+                        gnd[G_HARD] = max(gnd[G_HARD], hard)
+                    touchdowns += 1
+                    gnd[G_COUNT] += 1.0
+                    gnd[G_T] = (step0 + i) * dt
                     y[Z] = 0.0
                     if y[ZD] < 0.0:
                         y[ZD] = 0.0
@@ -217,8 +248,16 @@ def integrate(y12, w4, n, step0, prm, A, u_in, w_cmd, lump, wind_x, turb_c, nois
             held = ys[Z] <= 0.0 and kc[ZD] <= GROUND_EPS
             if held:
                 y[Z] = 0.0
-                for j in (XD, YD, ZD, PHI, PHID, THETA, THETAD, PSID):
+                for j in (XD, YD, ZD, PHID, THETAD, PSID):
                     y[j] = 0.0
+                if gnd[G_HARD] > 0.0:  # beyond the landing gear: stays as it hit
+                    gnd[G_AIR_COS] = cph * cth
+                else:  # the gear settles it level (yaw kept)
+                    y[PHI] = 0.0
+                    y[THETA] = 0.0
+                    gnd[G_AIR_COS] = 1.0
+            else:
+                gnd[G_AIR_COS] = min(gnd[G_AIR_COS], cph * cth)
         if held:
             for j in range(12):
                 kc[j] = 0.0
@@ -244,7 +283,8 @@ def integrate(y12, w4, n, step0, prm, A, u_in, w_cmd, lump, wind_x, turb_c, nois
 
 
 def kernel_params(p: VehicleParams, config: SimConfig, wind: WindModel) -> np.ndarray:
-    """The kernel's parameter vector [m, g, Ix, Iy, Iz, Ir, τ, c, dt, every, τ_b, v̄_w (3), wind_on]."""
+    """The kernel's parameter vector
+    [m, g, Ix, Iy, Iz, Ir, τ, c, dt, every, τ_b, v̄_w (3), wind_on, gear speed, gear tilt]."""
     ix, iy, iz = p.true_inertia
     tau = 0.0 if p.ideal_actuators else p.motor_tau
     drag = p.drag_coeff if wind.active else 0.0
@@ -263,8 +303,40 @@ def kernel_params(p: VehicleParams, config: SimConfig, wind: WindModel) -> np.nd
             LUMPED_BIAS_TAU,
             *wind.mean,
             1.0 if wind.active else 0.0,
+            p.gear_max_speed,
+            p.gear_max_tilt,
         ]
     )
+
+
+@dataclass(frozen=True, slots=True)
+class Contact:
+    """One touchdown: the vehicle reached the ground plane z = 0 from the air (model frame).
+
+    count: touchdown number since the last reset (1, 2, …); t: vehicle time at the end of the
+    physics step that reached the ground [s]; vertical_speed: downward speed at impact [m/s] (≥ 0);
+    horizontal_speed: ground speed at impact [m/s]; tilt: angle between the thrust axis and world
+    up at impact, acos(cos φ cos θ) [rad] in [0, π]; max_tilt: largest tilt since the vehicle last
+    rested on the ground, impact included [rad]; flipped: max_tilt > π/2 (the thrust axis went
+    below the horizon); hard: beyond the landing gear (vertical_speed > gear_max_speed or tilt >
+    gear_max_tilt): the vehicle stays as it hit instead of being settled level.
+
+    Several touchdowns within one :meth:`Vehicle.step` call give one report holding the largest of
+    each quantity (hard if any was); ``count`` counts them all.  The crash *decision* (thresholds,
+    disarm, messages) is the autopilot's; this is what the physics saw.
+    """
+
+    count: int
+    t: float
+    vertical_speed: float
+    horizontal_speed: float
+    tilt: float
+    max_tilt: float
+    hard: bool
+
+    @property
+    def flipped(self) -> bool:
+        return self.max_tilt > 0.5 * math.pi
 
 
 class Vehicle:
@@ -275,7 +347,9 @@ class Vehicle:
 
     t [s] simulation time; state (12,) true state, NWU/FLU, thesis order (Eq. 3.38);
     rotor_speeds (4,) [rad/s] after saturation (the lagged actual speeds when motor_tau > 0);
-    applied_u (4,) U1..U4 [N, N·m] actually applied; landed: True while held by the ground.
+    applied_u (4,) U1..U4 [N, N·m] actually applied; landed: True while held by the ground;
+    touchdowns: number of touchdowns since reset; contact: the last :class:`Contact` (None before
+    the first); airborne_max_tilt [rad]: largest tilt since the vehicle last rested on the ground.
     """
 
     #: The integrator (compiled); :class:`PythonVehicle` swaps in the interpreted same code.
@@ -288,6 +362,8 @@ class Vehicle:
         self.config = config
         self.mixer = Mixer.from_params(params)
         self._out = np.zeros(OUT_LEN)
+        self._gnd = np.zeros(G_LEN)
+        self._contact: Contact | None = None
         self.reset()
 
     def reset(self) -> None:
@@ -302,6 +378,9 @@ class Vehicle:
         self.applied_u = np.zeros(4)
         self._w_cmd = np.zeros(4)
         self.saturated = False
+        self._gnd[:] = 0.0
+        self._gnd[G_AIR_COS] = 1.0
+        self._contact = None
         self._run(0)
 
     # -- state access ---------------------------------------------------------------------------
@@ -321,12 +400,47 @@ class Vehicle:
         if v.shape != (12,) or not np.all(np.isfinite(v)):
             raise ValueError("state must be 12 finite numbers")
         self._state[:] = v
+        self._gnd[G_HARD] = 0.0  # a placed vehicle has no impact history to rest in
+        self._gnd[G_AIR_COS] = 1.0
         self._run(0)
 
     @property
     def landed(self) -> bool:
-        """True while the ground holds the vehicle (z = 0 and net vertical acceleration ≤ 0)."""
+        """True while the ground holds the vehicle (z = 0 and net vertical acceleration ≤ 0).
+
+        Also true for a vehicle resting where a hard touchdown left it (see :attr:`contact`)."""
         return bool(self._out[OUT_HELD] > 0.5)
+
+    @property
+    def touchdowns(self) -> int:
+        """Number of touchdowns (arrivals on the ground from the air) since the last reset."""
+        return int(self._gnd[G_COUNT])
+
+    @property
+    def contact(self) -> Contact | None:
+        """The last touchdown (:class:`Contact`), None before the first one since the reset."""
+        g = self._gnd
+        n = int(g[G_COUNT])
+        if n == 0:
+            return None
+        if self._contact is None or self._contact.count != n:
+            self._contact = Contact(
+                n, float(g[G_T]), float(g[G_VZ]), float(g[G_VH]), float(g[G_TILT]),
+                float(g[G_MAX_TILT]), bool(g[G_HARD] > 0.0),
+            )  # fmt: skip
+        return self._contact
+
+    @property
+    def tilt(self) -> float:
+        """Current angle between the thrust axis and world up, acos(cos φ cos θ) [rad] in [0, π]."""
+        c = math.cos(self._state[PHI]) * math.cos(self._state[THETA])
+        return math.acos(min(max(c, -1.0), 1.0))
+
+    @property
+    def airborne_max_tilt(self) -> float:
+        """Largest tilt [rad] since the vehicle last rested on the ground, checked at every physics
+        step (a flip inside one step() call is seen); the resting tilt while on the ground."""
+        return math.acos(min(max(self._gnd[G_AIR_COS], -1.0), 1.0))
 
     def disturbance_now(self) -> np.ndarray:
         """Current total external acceleration beyond Eq. 3.39, (6,): lumped Δ plus wind drag.
@@ -400,6 +514,7 @@ class Vehicle:
             turb_c,
             noise,
             gusts,
+            self._gnd,
             self._out,
         )
         self._step_count = k0 + n

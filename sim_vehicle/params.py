@@ -76,7 +76,9 @@ class VehicleParams:
     ideal_actuators: apply U1..U4 exactly as commanded, no rotor limits (the thesis's assumption);
     drag_coeff linear translational drag of the airframe against the air-relative velocity [N·s/m]
     (used by the wind model; 0 = none, as in the thesis);
-    mass_scale, inertia_scale: parameter uncertainty, true = nominal × scale.
+    mass_scale, inertia_scale: parameter uncertainty, true = nominal × scale;
+    gear_max_speed [m/s], gear_max_tilt [rad]: what the landing gear absorbs — a touchdown at most
+    this fast and this tilted is settled level, a harder one leaves the vehicle as it hit.
     """
 
     mass: float = 1.1
@@ -94,13 +96,18 @@ class VehicleParams:
     drag_coeff: float = 0.25
     mass_scale: float = 1.0
     inertia_scale: float = 1.0
+    gear_max_speed: float = 3.0
+    gear_max_tilt: float = math.radians(60.0)
 
     def __post_init__(self) -> None:
         _check_fields(
             self,
             nonneg={"omega_max", "motor_tau", "drag_coeff"},
-            positive={"mass", "g", "Ix", "Iy", "Iz", "Ir", "b", "d", "l", "mass_scale", "inertia_scale"},
+            positive={"mass", "g", "Ix", "Iy", "Iz", "Ir", "b", "d", "l", "mass_scale", "inertia_scale"}
+            | {"gear_max_speed", "gear_max_tilt"},
         )
+        if self.gear_max_tilt > math.pi:
+            raise ConfigError(f"gear_max_tilt must be <= pi rad, got {self.gear_max_tilt!r}")
         if self.omega_max == 0.0:
             object.__setattr__(self, "omega_max", auto_omega_max(self.mass, self.g, self.b))
         self._check_derived()

@@ -392,3 +392,94 @@ def test_result_does_not_depend_on_how_a_hold_is_split_into_calls():
     assert a.t == pytest.approx(b.t, abs=1e-12)
     assert np.allclose(a.state, b.state, rtol=0, atol=1e-10)
     assert np.allclose(a.disturbance_now(), b.disturbance_now(), rtol=0, atol=1e-12)
+
+
+# ---- ground contact: touchdown reports, and a hard impact is not turned into a landing ----------
+
+
+def test_touchdown_reports_the_impact_of_a_free_fall():
+    v = airborne(z=2.0, s1=0.5)  # ẋ = 0.5 m/s
+    assert v.contact is None and v.touchdowns == 0
+    v.step(np.zeros(4), 1.0)
+    c = v.contact
+    assert v.touchdowns == 1 and c is not None and c.count == 1
+    t_hit = math.sqrt(2 * 2.0 / P.g)
+    assert c.t == pytest.approx(t_hit, abs=1e-4)  # end of the step that reached the ground
+    assert c.vertical_speed == pytest.approx(P.g * t_hit, abs=2 * P.g * 1e-4)
+    assert c.horizontal_speed == pytest.approx(0.5, abs=1e-12)
+    assert c.tilt == 0.0 and c.max_tilt == 0.0 and not c.flipped
+    assert c.hard  # 6.3 m/s > gear_max_speed = 3 m/s
+    assert v.landed and v.state[Z] == 0.0 and v.state[XD] == 0.0
+    v.step(np.zeros(4), 1.0)
+    assert v.touchdowns == 1 and v.contact is c  # resting is not a new touchdown
+
+
+def test_hard_tilted_impact_stays_where_it_hit_and_is_not_levelled():
+    v = airborne(z=1.0, s5=-14.0, s6=0.5, s10=0.3)  # 14 m/s down, rolled 0.5 rad
+    v.step(np.zeros(4), 0.2)
+    c = v.contact
+    assert c is not None and c.hard and c.vertical_speed > 14.0
+    assert c.tilt == pytest.approx(0.5, abs=1e-9)
+    assert v.landed
+    s = v.state
+    assert s[Z] == 0.0 and s[6] == pytest.approx(0.5, abs=1e-9) and s[10] == pytest.approx(0.3, abs=1e-9)
+    assert np.all(s[[XD, YD, ZD, 7, 9, 11]] == 0.0)
+    assert v.tilt == pytest.approx(0.5, abs=1e-9)
+    before = s.copy()
+    v.step(np.array([0.5 * MG, 0.01, -0.01, 0.0]), 1.0)  # torques do not move the wreck
+    assert np.array_equal(v.state, before) and v.touchdowns == 1
+
+
+def test_gentle_landing_is_settled_level_as_before():
+    v = airborne(z=0.05, s5=-0.5, s6=0.1, s8=-0.05, s10=1.0)
+    v.step(np.array([0.98 * MG, 0.0, 0.0, 0.0]), 0.5)
+    c = v.contact
+    assert c is not None and not c.hard and c.vertical_speed == pytest.approx(0.5, abs=0.05)
+    assert c.tilt == pytest.approx(math.acos(math.cos(0.1) * math.cos(-0.05)), abs=1e-6)
+    assert v.landed
+    s = v.state
+    assert s[6] == 0.0 and s[8] == 0.0 and s[10] == pytest.approx(1.0, abs=1e-9)  # levelled, yaw kept
+    assert v.tilt == 0.0
+
+
+@pytest.mark.parametrize(
+    ("speed", "tilt", "hard"),
+    [(2.9, 0.0, False), (3.1, 0.0, True), (0.5, 1.0, False), (0.5, 1.1, True)],
+)
+def test_gear_limits_decide_hard_or_settled(speed, tilt, hard):
+    v = airborne(z=1e-3, s5=-speed, s8=tilt)
+    v.step(np.zeros(4), 0.01)
+    assert v.contact is not None and v.contact.hard is hard
+    assert v.state[8] == (tilt if hard else 0.0)  # a hard touchdown keeps its attitude
+
+
+def test_gear_limits_are_airframe_parameters():
+    v = airborne(VehicleParams(gear_max_speed=10.0), z=1e-3, s5=-5.0)
+    v.step(np.zeros(4), 0.01)
+    assert v.contact is not None and not v.contact.hard
+    for bad in (dict(gear_max_speed=0.0), dict(gear_max_tilt=4.0), dict(gear_max_tilt=math.nan)):
+        with pytest.raises(ConfigError):
+            VehicleParams(**bad)
+
+
+def test_a_flip_in_the_air_is_seen_even_inside_one_step_call():
+    v = airborne(z=20.0, s7=40.0)  # 40 rad/s roll: a full turn in 0.157 s
+    v.step(np.array([MG, 0.0, 0.0, 0.0]), 0.1)  # at 0.1 s: rolled 4 rad, past inverted
+    assert v.airborne_max_tilt == pytest.approx(math.pi, abs=1e-2)
+    v.step(np.array([MG, 0.0, 0.0, 0.0]), 0.06)  # rolled ≈ 2π: upright again
+    assert v.tilt < 0.3 and v.airborne_max_tilt == pytest.approx(math.pi, abs=1e-2)
+    v.step(np.zeros(4), 3.0)
+    c = v.contact
+    assert c is not None and c.flipped and c.max_tilt == pytest.approx(math.pi, abs=1e-2)
+
+
+def test_an_upside_down_vehicle_cannot_lift_off_and_counts_every_touchdown():
+    v = airborne(z=0.5, s6=math.pi - 0.2)
+    v.step(np.array([2.0 * MG, 0, 0, 0]), 1.0)  # thrust pushes it into the ground
+    assert v.touchdowns == 1 and v.contact is not None and v.contact.hard and v.landed
+    assert v.tilt == pytest.approx(math.pi - 0.2, abs=1e-9)
+    v.state = np.r_[np.zeros(4), 0.3, np.zeros(7)]  # placed: no impact history, levelled on rest
+    v.step(np.zeros(4), 1.0)
+    assert v.touchdowns == 2 and not v.contact.hard
+    v.reset()
+    assert v.touchdowns == 0 and v.contact is None and v.airborne_max_tilt == 0.0

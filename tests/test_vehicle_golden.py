@@ -77,7 +77,8 @@ def fly(name: str) -> dict[str, np.ndarray]:
     wind after every EVERY-th call (a small file; a difference anywhere propagates to the samples)."""
     params, config, legs = _scenarios()[name]
     v = Vehicle(params, config)
-    rows: dict[str, list] = {k: [] for k in ("t", "state", "rotor_speeds", "disturbance", "wind", "landed", "saturated")}
+    keys = ("t", "state", "rotor_speeds", "disturbance", "wind", "landed", "saturated")
+    rows: dict[str, list] = {k: [] for k in keys}
     for duration, z_ref, climb in legs:
         for _ in range(int(round(duration / PERIOD))):
             v.step(_hold(v.state, params, z_ref, climb), PERIOD)
