@@ -1,15 +1,23 @@
-"""Physics speed benchmark: compiled RK4 kernel vs the same code in the Python interpreter.
+"""Physics speed benchmark: compiled RK4 kernel vs the same code in the Python interpreter, and
+the per-call cost of ``Vehicle.step`` against the bare kernel.
 
 ``python -m sim_vehicle.bench [--seconds S] [--json FILE]`` flies the same hover hold (a small PD
 loop, so the vehicle stays airborne — a crashed vehicle resting on the ground would be cheaper to
 simulate) on :class:`~sim_vehicle.dynamics.Vehicle` (numba) and
-:class:`~sim_vehicle.dynamics.PythonVehicle` (``integrate.py_func``) in one run, with every
-disturbance on (lumped profile, mean wind, moderate Dryden turbulence, gusts) and one ``step()``
-call per 4 ms control period, timing only the ``step()`` calls, so the per-call Python overhead
-(validation, allocation, noise draws, dispatch) is included and the PD loop is not.  It prints
-physics steps per second of both (median of several repeats), their ratio, the real-time factor at
-dt = 1e-4 s (median, judged against the target ≥ 50; best and worst repeat also printed), and the
-fraction of the flight spent airborne.
+:class:`~sim_vehicle.dynamics.PythonVehicle` (the kernel's source run by the interpreter) in one
+run, with every disturbance on (lumped profile, mean wind, moderate Dryden turbulence, gusts) and
+one ``step()`` call per 4 ms control period, timing only the ``step()`` calls, so the per-call
+Python overhead (validation, mixer, noise draws, dispatch) is included and the PD loop is not.  It
+prints physics steps per second of both (median of several repeats), their ratio, the real-time
+factor at dt = 1e-4 s (median, judged against the target ≥ 50; best and worst repeat also
+printed), and the fraction of the flight spent airborne.
+
+Per-call cost (:func:`bench_step_call`): in-process runs call ``Vehicle.step(u, 0.004)`` 25,000
+times per 100 s flight.  In the thesis suite's conditions (lumped Δ × 0.15, ideal actuators, no
+wind; ``gains/scenarios.py``) the hover hold is flown with, at every control period, the bare
+compiled kernel timed on a copy of the same state and the same mixer output (the floor: physics
+alone) and then the real ``step()`` call; the medians per call, their difference (the per-call
+overhead) and their ratio are printed, with the projected cost of a 100 s flight.
 """
 
 from __future__ import annotations
@@ -22,7 +30,9 @@ import time
 
 import numpy as np
 
-from sim_vehicle.dynamics import PythonVehicle, Vehicle
+from sim_vehicle.disturbance import TURB_COEF_LEN
+from sim_vehicle.dynamics import PythonVehicle, Vehicle, integrate
+from sim_vehicle.mixer import allocate
 from sim_vehicle.params import SimConfig, VehicleParams
 
 #: Required real-time factor of the physics at dt = 1e-4 s (issue 2).
@@ -136,6 +146,56 @@ def bench_physics(seconds: float = 20.0, python_seconds: float | None = None) ->
     }
 
 
+def bench_step_call(seconds: float = 4.0) -> dict:
+    """Per-call cost of ``Vehicle.step(u, CONTROL_PERIOD)`` against the bare kernel (module doc).
+
+    ``seconds`` of simulated hover; returns the median µs per call of ``step()`` and of the kernel
+    alone on the same states, their difference (overhead) and ratio, and the projected wall time
+    of the ``step()`` calls of a 100 s flight.
+    """
+    if not math.isfinite(seconds) or seconds <= 0:
+        raise ValueError(f"seconds must be > 0, got {seconds!r}")
+    params = VehicleParams(ideal_actuators=True)
+    config = SimConfig(dt=1e-4, seed=1, disturbance="thesis", disturbance_scale=0.15)
+    v = Vehicle(params, config)
+    n = int(round(CONTROL_PERIOD / config.dt))
+    y, gnd, out, xw = v._y.copy(), v._gnd.copy(), v._out.copy(), v.wind.kernel_state.copy()
+    w_cmd, u_mix = np.zeros(4), np.zeros(4)
+    no_turb, no_events = np.zeros(TURB_COEF_LEN), np.zeros((0, 5))
+    mx = v.mixer
+    full, floor = [], []
+    for _ in range(max(1, int(round(seconds / CONTROL_PERIOD)))):
+        u = _hold(v.state, params)
+        y[:], gnd[:], xw[:] = v._y, v._gnd, v.wind.kernel_state
+        allocate(u, mx.allocation, mx.allocation_inv, mx.w2_max, True, w_cmd, u_mix)
+        k0 = v._step_count
+        t0 = time.perf_counter()
+        integrate(y, n, k0, v._prm, mx.allocation, u_mix, w_cmd, v._lump, xw, no_turb, no_events,
+                  no_events, gnd, out)  # fmt: skip
+        t1 = time.perf_counter()
+        v.step(u, CONTROL_PERIOD)
+        t2 = time.perf_counter()
+        floor.append(t1 - t0)
+        full.append(t2 - t1)
+    if not np.array_equal(y, v._y):  # the floor did the same work
+        raise RuntimeError("bare kernel and Vehicle.step diverged")
+    step_us, kernel_us = 1e6 * float(np.median(full)), 1e6 * float(np.median(floor))
+    calls_100s = int(round(100.0 / CONTROL_PERIOD))
+    return {
+        "conditions": "thesis suite: lumped x 0.15, ideal actuators, no wind",
+        "control_period": CONTROL_PERIOD,
+        "physics_steps_per_call": n,
+        "calls": len(full),
+        "statistic": "median per call",
+        "step_us_per_call": step_us,
+        "kernel_us_per_call": kernel_us,
+        "overhead_us_per_call": step_us - kernel_us,
+        "step_over_kernel": step_us / kernel_us,
+        "calls_per_100s_flight": calls_100s,
+        "step_s_per_100s_flight": step_us * 1e-6 * calls_100s,
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m sim_vehicle.bench", description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=20.0, help="simulated seconds for the compiled path")
@@ -146,6 +206,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     try:
         r = bench_physics(args.seconds, args.python_seconds)
+        r["step_call"] = bench_step_call(min(args.seconds, 4.0))
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -166,6 +227,19 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(f"airborne         : {100 * r['airborne_fraction']:12.1f} % of the compiled flight")
     print(f"JIT warm-up (cached load or compile): {r['jit_warmup_s']:.2f} s")
+    c = r["step_call"]
+    print(
+        f"step() per call, {c['control_period'] * 1e3:g} ms = {c['physics_steps_per_call']} physics steps, "
+        f"{c['conditions']} ({c['statistic']} of {c['calls']} calls):"
+    )
+    print(f"Vehicle.step     : {c['step_us_per_call']:12.2f} us")
+    print(f"kernel alone     : {c['kernel_us_per_call']:12.2f} us  (same states, the floor)")
+    ratio = c["step_over_kernel"]
+    print(f"overhead         : {c['overhead_us_per_call']:12.2f} us  (ratio step/kernel {ratio:.2f} x)")
+    print(
+        f"100 s flight     : {c['calls_per_100s_flight']:,} calls, "
+        f"{c['step_s_per_100s_flight']:.3f} s in step()"
+    )
     if args.json:
         try:
             with open(args.json, "w") as fh:

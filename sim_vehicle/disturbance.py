@@ -68,10 +68,33 @@ GUST_MEAN_INTERVAL = 8.0
 W20 = {"light": 15 * 0.514444, "moderate": 30 * 0.514444, "severe": 45 * 0.514444}
 
 _FT = 0.3048
-#: Number of columns of a lumped row: bias, then (amplitude, ω, phase) per sinusoid.
-LUMPED_COLS = 1 + 3 * len(LUMPED_WEIGHTS)
-#: Length of the turbulence coefficient vector passed to the kernel (see dryden_coefficients).
+
+# ---- Array layouts shared with the physics kernel (sim_vehicle.dynamics reads them by these names;
+# a layout change edits both files, so numba's per-file cache of the kernel is invalidated too).
+
+#: Lumped row (one per channel x, y, z, φ, θ, ψ): the bias β·A at LUMPED_BIAS, then per sinusoid k
+#: the amplitude a_k·A, the angular frequency ω [rad/s] and the phase ϕ [rad] at
+#: LUMPED_AMP + LUMPED_STRIDE·k, LUMPED_OMEGA + LUMPED_STRIDE·k, LUMPED_PHASE + LUMPED_STRIDE·k.
+LUMPED_BIAS, LUMPED_AMP, LUMPED_OMEGA, LUMPED_PHASE, LUMPED_STRIDE = 0, 1, 2, 3, 3
+#: Number of columns of a lumped row.
+LUMPED_COLS = 1 + LUMPED_STRIDE * len(LUMPED_WEIGHTS)
+
+#: Turbulence coefficient vector (:func:`dryden_coefficients`): on flag, the u filter (AR(1)
+#: factor, noise gain, σ_u), the v and w second-order filter blocks (each SO_LEN long, starting at
+#: TURB_V / TURB_W), and cos χ, sin χ of the mean-flow heading (turbulence axes → NWU).
+TURB_ON, TURB_U_PHI, TURB_U_NOISE, TURB_U_SIGMA = 0, 1, 2, 3
+TURB_V, TURB_W, TURB_COS, TURB_SIN = 4, 13, 22, 23
+#: Length of the turbulence coefficient vector.
 TURB_COEF_LEN = 24
+#: Second-order filter block (:func:`_second_order_discrete`): state transition Φ (2×2, row major),
+#: noise Cholesky factor (l11, l21, l22), output row (c1, c2).
+SO_F00, SO_F01, SO_F10, SO_F11, SO_L11, SO_L21, SO_L22, SO_C1, SO_C2 = range(9)
+SO_LEN = 9
+
+#: Wind state kept by the kernel between calls (:attr:`WindModel.kernel_state`): the u filter state,
+#: the v and w filter states (2 each), then the held air velocity v_w (3, m/s NWU).
+WIND_XU, WIND_XV, WIND_XW, WIND_AIR = 0, 1, 3, 5
+WIND_STATE_LEN = 8
 
 
 def lumped_coefficients(config: SimConfig, rng: np.random.Generator) -> np.ndarray:
@@ -85,11 +108,12 @@ def lumped_coefficients(config: SimConfig, rng: np.random.Generator) -> np.ndarr
     scale = config.disturbance_scale * LUMPED_AMPLITUDE
     lo, hi = LUMPED_FREQ_BAND
     for i in range(6):
-        coef[i, 0] = scale[i] * rng.uniform(-0.5, 0.5)
+        coef[i, LUMPED_BIAS] = scale[i] * rng.uniform(-0.5, 0.5)
         for k, wk in enumerate(LUMPED_WEIGHTS):
-            coef[i, 1 + 3 * k] = scale[i] * wk
-            coef[i, 2 + 3 * k] = 2.0 * math.pi * rng.uniform(lo, hi)
-            coef[i, 3 + 3 * k] = rng.uniform(0.0, 2.0 * math.pi)
+            col = LUMPED_STRIDE * k
+            coef[i, LUMPED_AMP + col] = scale[i] * wk
+            coef[i, LUMPED_OMEGA + col] = 2.0 * math.pi * rng.uniform(lo, hi)
+            coef[i, LUMPED_PHASE + col] = rng.uniform(0.0, 2.0 * math.pi)
     return coef
 
 
@@ -149,9 +173,10 @@ def dryden_coefficients(
 ) -> np.ndarray:
     """Kernel coefficient vector (TURB_COEF_LEN,) for one turbulence update period ``dt`` [s].
 
-    Layout: [on, a_u, q_u, σ_u, Φv(4), Lv(3: l11, l21, l22), cv(2), Φw(4), Lw(3), cw(2), cos χ, sin χ]
-    where χ is the direction the mean flow goes TO in NWU (turbulence u axis); u is the AR(1)
-    x ← a_u x + q_u n with a_u = e^{−V dt/L_u}, q_u = √(1 − a_u²) (exact for H_u), scaled by σ_u.
+    Layout (names TURB_*, SO_*): [on, a_u, q_u, σ_u, Φv(4), Lv(3: l11, l21, l22), cv(2), Φw(4),
+    Lw(3), cw(2), cos χ, sin χ] where χ is the direction the mean flow goes TO in NWU (turbulence u
+    axis); u is the AR(1) x ← a_u x + q_u n with a_u = e^{−V dt/L_u}, q_u = √(1 − a_u²) (exact for
+    H_u), scaled by σ_u.
     ``severity == "none"`` → all zeros (no turbulence).
     """
     if severity == "none":
@@ -190,15 +215,16 @@ class WindModel:
         self.active = config.wind_speed > 0.0 or config.turbulence != "none" or config.gusts
         self.update_period = max(WIND_UPDATE_PERIOD, config.dt)
         self.update_every = max(1, int(round(self.update_period / config.dt)))
-        #: [x_u, x_v1, x_v2, x_w1, x_w2, vw_x, vw_y, vw_z]: filter state + held wind [m/s, NWU].
-        self.kernel_state = np.zeros(8)
-        self.kernel_state[5:8] = self.mean
+        #: [x_u, x_v1, x_v2, x_w1, x_w2, vw_x, vw_y, vw_z]: filter state + held wind [m/s, NWU]
+        #: (layout WIND_*).
+        self.kernel_state = np.zeros(WIND_STATE_LEN)
+        self.kernel_state[WIND_AIR : WIND_AIR + 3] = self.mean
         if config.turbulence != "none":
             # start the filters in their stationary distribution (no turn-on transient)
             it = dryden_intensity(config.turbulence, 0.0)
             v = max(config.wind_speed, 1.0)
-            self.kernel_state[0] = rng.standard_normal()
-            for j, L in ((1, it.L_v), (3, it.L_w)):
+            self.kernel_state[WIND_XU] = rng.standard_normal()
+            for j, L in ((WIND_XV, it.L_v), (WIND_XW, it.L_w)):
                 a = v / L
                 self.kernel_state[j] = rng.standard_normal() / math.sqrt(4.0 * a**3)
                 self.kernel_state[j + 1] = rng.standard_normal() / math.sqrt(4.0 * a)

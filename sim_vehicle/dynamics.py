@@ -3,7 +3,10 @@
 Frames: model frame, NWU world (z up), FLU body; state in thesis order (Eq. 3.38)
 ``[x, ẋ, y, ẏ, z, ż, φ, φ̇, θ, θ̇, ψ, ψ̇]`` (m, m/s, rad, rad/s, Euler-angle rates).
 
-Accelerations integrated (Eq. 3.39 with the Δ terms of Eq. 4.17-4.22 and wind drag)::
+The model is stated line by line in :mod:`sim_vehicle.physics_spec` (plain numpy, the
+specification); this module is its compiled form, and ``tests/test_vehicle_physics_spec.py``
+checks that the two agree to round-off.  Accelerations integrated (Eq. 3.39 with the Δ terms of
+Eq. 4.17-4.22 and wind drag)::
 
     ẍ = (cφ sθ cψ + sφ sψ) U1/m + Δx + c (v_wx − ẋ)/m
     ÿ = (cφ sθ sψ − sφ cψ) U1/m + Δy + c (v_wy − ẏ)/m
@@ -17,296 +20,430 @@ with Ω = Ω_r = −W1 + W2 − W3 + W4 from the rotor speeds (Eq. 3.24/3.25) an
 RK4 states, Ẇ_i = (W_cmd,i − W_i)/τ, and U = A·W² follows them (A of Eq. 3.19/3.23).
 
 Ground (z = 0 plane): at the start of every step, if z ≤ 0 and the net vertical acceleration is
-≤ 0 (up to ``GROUND_EPS``) the vehicle is *held*: z = 0, all velocities and angular rates zero,
-roll and pitch levelled (yaw kept), and the rigid-body states do not move during that step
-(rotor lag still evolves).
-This is what a SITL ground model does: the vehicle sits on the ground until thrust exceeds weight,
-and a fall ends in a perfectly inelastic touchdown.
+≤ 0 (up to ``GROUND_EPS``) the vehicle *rests*: z = 0, all velocities and angular rates zero, and
+the rigid-body states do not move during that step (rotor lag still evolves).  A step that ends
+below the plane is a *touchdown*: the impact (vertical and horizontal speed, tilt, largest tilt in
+the air) is recorded before z and a downward ż are clamped to 0.  A touchdown the landing gear
+absorbs (vertical speed ≤ gear_max_speed and tilt ≤ gear_max_tilt) is settled level (roll and
+pitch zeroed while resting, yaw kept); after a harder one the vehicle rests where and how it hit.
+What the autopilot reads: :attr:`Vehicle.contact`, :attr:`Vehicle.touchdowns` (docs/vehicle.md,
+"Ground").
 
-The whole integration of N steps is one numba function (:func:`integrate`) so that the JIT
-warm-up is a single cached compile; ``integrate.py_func`` is the same code run by the Python
-interpreter (the benchmark's baseline and the consistency test's reference).
+The N-step integration of one :meth:`Vehicle.step` call is one compiled function
+(:func:`integrate`) built from small compiled helpers (numba inlines them); the interpreted
+:class:`PythonVehicle` runs the same Python source (the benchmark's baseline).
 """
 
 from __future__ import annotations
 
 import math
+import types
 from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
-from sim_vehicle.disturbance import LUMPED_BIAS_TAU, TURB_COEF_LEN, WindModel, lumped_coefficients
+from sim_vehicle.disturbance import (
+    LUMPED_AMP,
+    LUMPED_BIAS,
+    LUMPED_BIAS_TAU,
+    LUMPED_OMEGA,
+    LUMPED_PHASE,
+    LUMPED_STRIDE,
+    SO_C1,
+    SO_C2,
+    SO_F00,
+    SO_F01,
+    SO_F10,
+    SO_F11,
+    SO_L11,
+    SO_L21,
+    SO_L22,
+    TURB_COEF_LEN,
+    TURB_COS,
+    TURB_ON,
+    TURB_SIN,
+    TURB_U_NOISE,
+    TURB_U_PHI,
+    TURB_U_SIGMA,
+    TURB_V,
+    TURB_W,
+    WIND_AIR,
+    WIND_XU,
+    WIND_XV,
+    WIND_XW,
+    WindModel,
+    lumped_coefficients,
+)
 from sim_vehicle.frames import PHI, PHID, PSI, PSID, THETA, THETAD, XD, YD, ZD, X, Y, Z  # Eq. 3.38
-from sim_vehicle.mixer import Mixer
+from sim_vehicle.mixer import Mixer, allocate
 from sim_vehicle.params import ConfigError, SimConfig, VehicleParams
 
-#: Layout of the kernel's output vector: lumped Δ (6), wind (3), held flag, derivative (16).
-OUT_DIST, OUT_WIND, OUT_HELD, OUT_DERIV = 0, 6, 9, 10
-OUT_LEN = 26
-#: Layout of the kernel's ground-contact state (kept between calls): touchdown count, then the
-#: last touchdown's time [s], vertical speed [m/s], horizontal speed [m/s], tilt [rad], largest
-#: tilt since the last rest [rad], hard flag; then the running min of cos(tilt) since the last rest.
-G_COUNT, G_T, G_VZ, G_VH, G_TILT, G_MAX_TILT, G_HARD, G_AIR_COS = range(8)
-G_LEN = 8
 #: Net upward acceleration [m/s²] up to which a vehicle on the ground stays held (so that U1 = m·g
 #: exactly, which may round to ±1e-15 m/s², does not creep off the ground).
 GROUND_EPS = 1e-9
 
+#: Kernel parameter vector (:func:`kernel_params`), entry names: g [m/s²]; 1/m [1/kg]; c/m
+#: [1/s] (0 when no wind source is on); 1/Ix, 1/Iy, 1/Iz [1/(kg·m²)]; the Eq. 3.39 inertia ratios
+#: (Iy − Iz)/Ix, (Iz − Ix)/Iy, (Ix − Iy)/Iz; Ir/Ix, Ir/Iy; 1/τ [1/s] (0 = no motor lag); dt [s];
+#: physics steps per wind update; τ_b [s] of the lumped bias onset; the mean wind (3, m/s NWU);
+#: wind on (1/0); gear_max_speed [m/s]; gear_max_tilt [rad].
+(P_G, P_INV_MASS, P_DRAG_PER_MASS, P_INV_IX, P_INV_IY, P_INV_IZ, P_A_PHI, P_A_THETA, P_A_PSI) = range(9)
+(P_IR_X, P_IR_Y, P_INV_TAU, P_DT, P_WIND_EVERY, P_BIAS_TAU) = range(9, 15)
+P_WIND_MEAN = 15  # three entries
+P_WIND_ON, P_GEAR_SPEED, P_GEAR_TILT = 18, 19, 20
+P_LEN = 21
 
-@njit(cache=True)
-def integrate(y12, w4, n, step0, prm, A, u_in, w_cmd, lump, wind_x, turb_c, noise, gusts, gnd, out):
-    """Integrate ``n`` RK4 steps of Eq. 3.39 in place; write diagnostics at the end time to ``out``.
+#: Kernel output vector (diagnostics at the end time of a call): external acceleration beyond
+#: Eq. 3.39 (6: lumped Δ plus wind drag), air velocity (3), rest flag, ẋ (16), applied U (4).
+OUT_DIST, OUT_WIND, OUT_HELD, OUT_DERIV, OUT_U = 0, 6, 9, 10, 26
+OUT_LEN = 30
 
-    y12 (12,) state, w4 (4,) rotor speeds [rad/s] (both updated); step0 global index of the first
-    step (time t = (step0 + i)·dt); prm (15,) see :func:`kernel_params`; A (4, 4)
-    allocation; u_in (4,) applied U when the motor lag is off; w_cmd (4,) commanded speeds (lag
-    target); lump (6, 10) lumped profile rows; wind_x (8,) turbulence state + held wind vector
-    (updated); turb_c (24,) turbulence coefficients; noise (k, 5) unit white noise, one row per
-    turbulence update in this call; gusts (k, 5) gust events; gnd (G_LEN,) ground-contact state
-    (updated); out (OUT_LEN,) → Δ(t_end) (6), wind (3), held flag, derivative at the end (16).
-    """
-    m, g, Ix, Iy, Iz, Ir = prm[0], prm[1], prm[2], prm[3], prm[4], prm[5]
-    tau, cd, dt = prm[6], prm[7], prm[8]
-    every = int(prm[9])
-    bias_tau = prm[10]
-    wind_on = prm[14] > 0.0
-    lag = tau > 0.0
-    # constant coefficients of Eq. 3.39 (reciprocals: no divisions in the inner loop)
-    inv_m, cdm = 1.0 / m, cd / m
-    inv_ix, inv_iy, inv_iz = 1.0 / Ix, 1.0 / Iy, 1.0 / Iz
-    a_phi, a_theta, a_psi = (Iy - Iz) / Ix, (Iz - Ix) / Iy, (Ix - Iy) / Iz
-    ir_x, ir_y = Ir / Ix, Ir / Iy
-    inv_tau = 1.0 / tau if lag else 0.0
-    gear_speed, gear_tilt = prm[15], prm[16]
-    touchdowns = 0  # in this call
-    y = np.empty(16)
-    ys = np.empty(16)
-    kc = np.zeros(16)
-    acc = np.zeros(16)
-    u = np.empty(4)
-    dl = np.zeros(6)
-    for j in range(12):
-        y[j] = y12[j]
-    for j in range(4):
-        y[12 + j] = w4[j]
-    nsin = (lump.shape[1] - 1) // 3
-    ph_s = np.empty((6, nsin))
-    ph_c = np.empty((6, nsin))
-    rot_s = np.empty((6, nsin))
-    rot_c = np.empty((6, nsin))
-    t_start = step0 * dt
+#: Ground-contact state kept between calls: touchdown count; the last touchdown's time [s],
+#: vertical speed [m/s], horizontal speed [m/s], tilt [rad], largest tilt since the last rest
+#: [rad], hard flag; the running min of cos(tilt) since the last rest.
+G_COUNT, G_T, G_VZ, G_VH, G_TILT, G_MAX_TILT, G_HARD, G_AIR_COS = range(8)
+G_LEN = 8
+
+
+# ---- lumped disturbance Δ (Eq. 4.17-4.22; profile of sim_vehicle.disturbance) -------------------
+# Δ_i(t) = β_i (1 − e^{−t/τ_b}) + Σ_k a_ik sin(ω_ik t + ϕ_ik).  The RK4 stage times of a call
+# advance by dt/2, so sin(ω t + ϕ) and e^{−t/τ_b} are computed once at the call start and then
+# advanced by exact rotations e^{iω dt/2} and factors e^{−dt/2τ_b}.
+
+
+@njit(cache=True, inline="always")
+def lumped_start(lump, t0, dt, ph_s, ph_c, rot_s, rot_c):
+    """sin, cos of every sinusoid's argument at t0 [s], and of its half-step advance ω·dt/2."""
     for c in range(6):
-        for k in range(nsin):
-            arg = lump[c, 2 + 3 * k] * t_start + lump[c, 3 + 3 * k]
+        for k in range(ph_s.shape[1]):
+            col = LUMPED_STRIDE * k
+            arg = lump[c, LUMPED_OMEGA + col] * t0 + lump[c, LUMPED_PHASE + col]
             ph_s[c, k] = math.sin(arg)
             ph_c[c, k] = math.cos(arg)
-            rot_s[c, k] = math.sin(0.5 * dt * lump[c, 2 + 3 * k])
-            rot_c[c, k] = math.cos(0.5 * dt * lump[c, 2 + 3 * k])
-    onset = math.exp(-t_start / bias_tau)
-    onset_step = math.exp(-0.5 * dt / bias_tau)
-    held = False
-    inoise = 0
-    n_eval = 1 + 4 * n
-    for e in range(n_eval):
-        # ---- choose the evaluation point: k1 at a step start (phase 3), or RK4 stages 2-4
-        if e == 0:
-            phase = 3
-            i = 0
-        else:
-            phase = (e - 1) % 4
-            i = (e - 1) // 4
-        tb = (step0 + i) * dt
-        if phase == 0 or phase == 1:  # stages 2 and 3 at t + dt/2 (from k1, k2)
-            ts = tb + 0.5 * dt
-            for j in range(16):
-                ys[j] = y[j] + 0.5 * dt * kc[j]
-        elif phase == 2:
-            ts = tb + dt
-            for j in range(16):
-                ys[j] = y[j] + dt * kc[j]
-        else:
-            if e > 0:
-                i += 1
-                tb = (step0 + i) * dt
-                for j in range(16):
-                    y[j] += dt / 6.0 * (acc[j] + kc[j])
-                if y[Z] < 0.0:
-                    # ---- touchdown: the step reached the ground from the air; report the impact
-                    vz = max(-y[ZD], 0.0)
-                    vh = math.hypot(y[XD], y[YD])
-                    tilt = math.acos(min(max(math.cos(y[PHI]) * math.cos(y[THETA]), -1.0), 1.0))
-                    max_tilt = max(math.acos(min(max(gnd[G_AIR_COS], -1.0), 1.0)), tilt)
-                    hard = 1.0 if (vz > gear_speed or tilt > gear_tilt) else 0.0
-                    if touchdowns == 0:
-                        gnd[G_VZ], gnd[G_VH], gnd[G_TILT], gnd[G_MAX_TILT], gnd[G_HARD] = (
-                            vz,
-                            vh,
-                            tilt,
-                            max_tilt,
-                            hard,
-                        )
-                    else:  # several in one call: one report, the largest of each quantity
-                        gnd[G_VZ] = max(gnd[G_VZ], vz)
-                        gnd[G_VH] = max(gnd[G_VH], vh)
-                        gnd[G_TILT] = max(gnd[G_TILT], tilt)
-                        gnd[G_MAX_TILT] = max(gnd[G_MAX_TILT], max_tilt)
-                        gnd[G_HARD] = max(gnd[G_HARD], hard)
-                    touchdowns += 1
-                    gnd[G_COUNT] += 1.0
-                    gnd[G_T] = (step0 + i) * dt
-                    y[Z] = 0.0
-                    if y[ZD] < 0.0:
-                        y[ZD] = 0.0
-            ts = tb
-            if wind_on and e < n_eval - 1 and (step0 + i) % every == 0:
-                # ---- wind update, held until the next one: Dryden filters, gusts, mean wind
-                tx = 0.0
-                ty = 0.0
-                tz = 0.0
-                if turb_c[0] > 0.0:
-                    n0, n1, n2, n3, n4 = (
-                        noise[inoise, 0],
-                        noise[inoise, 1],
-                        noise[inoise, 2],
-                        noise[inoise, 3],
-                        noise[inoise, 4],
-                    )
-                    inoise += 1
-                    wind_x[0] = turb_c[1] * wind_x[0] + turb_c[2] * n0
-                    a1, a2 = wind_x[1], wind_x[2]
-                    wind_x[1] = turb_c[4] * a1 + turb_c[5] * a2 + turb_c[8] * n1
-                    wind_x[2] = turb_c[6] * a1 + turb_c[7] * a2 + turb_c[9] * n1 + turb_c[10] * n2
-                    a1, a2 = wind_x[3], wind_x[4]
-                    wind_x[3] = turb_c[13] * a1 + turb_c[14] * a2 + turb_c[17] * n3
-                    wind_x[4] = turb_c[15] * a1 + turb_c[16] * a2 + turb_c[18] * n3 + turb_c[19] * n4
-                    tu = turb_c[3] * wind_x[0]
-                    tv = turb_c[11] * wind_x[1] + turb_c[12] * wind_x[2]
-                    tz = turb_c[20] * wind_x[3] + turb_c[21] * wind_x[4]
-                    tx = tu * turb_c[22] - tv * turb_c[23]
-                    ty = tu * turb_c[23] + tv * turb_c[22]
-                for gi in range(gusts.shape[0]):
-                    age = ts - gusts[gi, 0]
-                    if 0.0 <= age <= gusts[gi, 1]:
-                        f = 0.5 * (1.0 - math.cos(2.0 * math.pi * age / gusts[gi, 1]))
-                        tx += f * gusts[gi, 2]
-                        ty += f * gusts[gi, 3]
-                        tz += f * gusts[gi, 4]
-                wind_x[5] = prm[11] + tx
-                wind_x[6] = prm[12] + ty
-                wind_x[7] = prm[13] + tz
-            for j in range(16):
-                ys[j] = y[j]
-        # ---- lumped matched disturbance Δ(ts) (Eq. 4.17-4.22).  Distinct stage times advance by
-        # dt/2 (stages 2 and 4); the sinusoids and the bias onset are advanced by exact rotations
-        # e^{iω dt/2} / factors e^{−dt/2τ_b} from values computed with sin/exp at the call start.
-        if e == 0 or phase == 0 or phase == 2:
-            if e > 0:
-                onset *= onset_step
-                for c in range(6):
-                    for k in range(nsin):
-                        sk, ck = ph_s[c, k], ph_c[c, k]
-                        ph_s[c, k] = sk * rot_c[c, k] + ck * rot_s[c, k]
-                        ph_c[c, k] = ck * rot_c[c, k] - sk * rot_s[c, k]
-            for c in range(6):
-                v = lump[c, 0] * (1.0 - onset)
-                for k in range(nsin):
-                    v += lump[c, 1 + 3 * k] * ph_s[c, k]
-                dl[c] = v
-        # ---- actuators: U from the rotor states (lag) or as applied by the mixer
-        if lag:
-            for r in range(4):
-                u[r] = 0.0
-                for q in range(4):
-                    u[r] += A[r, q] * ys[12 + q] * ys[12 + q]
-        else:
-            for r in range(4):
-                u[r] = u_in[r]
-        om = -ys[12] + ys[13] - ys[14] + ys[15]  # Ω_r, Eq. 3.24/3.25
-        # ---- Eq. 3.39
-        sph, cph = math.sin(ys[PHI]), math.cos(ys[PHI])
-        sth, cth = math.sin(ys[THETA]), math.cos(ys[THETA])
-        sps, cps = math.sin(ys[PSI]), math.cos(ys[PSI])
-        phid, thd, psid = ys[PHID], ys[THETAD], ys[PSID]
-        u1m = u[0] * inv_m
-        kc[X] = ys[XD]
-        kc[XD] = (cph * sth * cps + sph * sps) * u1m + dl[0] + cdm * (wind_x[5] - ys[XD])
-        kc[Y] = ys[YD]
-        kc[YD] = (cph * sth * sps - sph * cps) * u1m + dl[1] + cdm * (wind_x[6] - ys[YD])
-        kc[Z] = ys[ZD]
-        kc[ZD] = -g + cph * cth * u1m + dl[2] + cdm * (wind_x[7] - ys[ZD])
-        kc[PHI] = phid
-        kc[PHID] = thd * psid * a_phi - ir_x * thd * om + u[1] * inv_ix + dl[3]
-        kc[THETA] = thd
-        kc[THETAD] = phid * psid * a_theta - ir_y * phid * om + u[2] * inv_iy + dl[4]
-        kc[PSI] = psid
-        kc[PSID] = phid * thd * a_psi + u[3] * inv_iz + dl[5]
-        for r in range(4):
-            kc[12 + r] = (w_cmd[r] - ys[12 + r]) * inv_tau
-        # ---- ground contact decided at each step start; held steps freeze the rigid body
-        if phase == 3:
-            held = ys[Z] <= 0.0 and kc[ZD] <= GROUND_EPS
-            if held:
-                y[Z] = 0.0
-                for j in (XD, YD, ZD, PHID, THETAD, PSID):
-                    y[j] = 0.0
-                if gnd[G_HARD] > 0.0:  # beyond the landing gear: stays as it hit
-                    gnd[G_AIR_COS] = cph * cth
-                else:  # the gear settles it level (yaw kept)
-                    y[PHI] = 0.0
-                    y[THETA] = 0.0
-                    gnd[G_AIR_COS] = 1.0
-            else:
-                gnd[G_AIR_COS] = min(gnd[G_AIR_COS], cph * cth)
-        if held:
-            for j in range(12):
-                kc[j] = 0.0
-        if phase == 3:
-            for j in range(16):
-                acc[j] = kc[j]
-        elif phase == 2:
-            pass
-        else:
-            for j in range(16):
-                acc[j] += 2.0 * kc[j]
-    for j in range(12):
-        y12[j] = y[j]
-    for j in range(4):
-        w4[j] = y[12 + j]
+            rot_s[c, k] = math.sin(0.5 * dt * lump[c, LUMPED_OMEGA + col])
+            rot_c[c, k] = math.cos(0.5 * dt * lump[c, LUMPED_OMEGA + col])
+
+
+@njit(cache=True, inline="always")
+def lumped_half_step(ph_s, ph_c, rot_s, rot_c):
+    """Advance every sinusoid's (sin, cos) by dt/2 (angle addition)."""
     for c in range(6):
-        out[OUT_DIST + c] = dl[c]
-    for c in range(3):
-        out[OUT_WIND + c] = wind_x[5 + c]
+        for k in range(ph_s.shape[1]):
+            sk, ck = ph_s[c, k], ph_c[c, k]
+            ph_s[c, k] = sk * rot_c[c, k] + ck * rot_s[c, k]
+            ph_c[c, k] = ck * rot_c[c, k] - sk * rot_s[c, k]
+
+
+@njit(cache=True, inline="always")
+def lumped_value(lump, onset, ph_s, delta):
+    """Δ (6,) into ``delta`` from the sines ``ph_s`` and onset = e^{−t/τ_b}."""
+    for c in range(6):
+        v = lump[c, LUMPED_BIAS] * (1.0 - onset)
+        for k in range(ph_s.shape[1]):
+            v += lump[c, LUMPED_AMP + LUMPED_STRIDE * k] * ph_s[c, k]
+        delta[c] = v
+
+
+# ---- wind: Dryden turbulence, gusts, mean wind; updated at step starts and held ----------------
+
+
+@njit(cache=True, inline="always")
+def _second_order_step(xw, j, coef, block, n1, n2):
+    """One exact step of a second-order Dryden filter (states xw[j], xw[j+1]): x ← Φ x + L n."""
+    a1, a2 = xw[j], xw[j + 1]
+    xw[j] = coef[block + SO_F00] * a1 + coef[block + SO_F01] * a2 + coef[block + SO_L11] * n1
+    xw[j + 1] = (
+        coef[block + SO_F10] * a1
+        + coef[block + SO_F11] * a2
+        + coef[block + SO_L21] * n1
+        + coef[block + SO_L22] * n2
+    )
+
+
+@njit(cache=True, inline="always")
+def wind_update(xw, coef, noise, row, gusts, t, prm):
+    """Air velocity at time t [s] into xw[WIND_AIR:+3] (mean + turbulence + gusts); the filters use
+    noise[row]; returns the next unused noise row."""
+    tx = 0.0
+    ty = 0.0
+    tz = 0.0
+    if coef[TURB_ON] > 0.0:
+        xw[WIND_XU] = coef[TURB_U_PHI] * xw[WIND_XU] + coef[TURB_U_NOISE] * noise[row, 0]
+        _second_order_step(xw, WIND_XV, coef, TURB_V, noise[row, 1], noise[row, 2])
+        _second_order_step(xw, WIND_XW, coef, TURB_W, noise[row, 3], noise[row, 4])
+        row += 1
+        tu = coef[TURB_U_SIGMA] * xw[WIND_XU]
+        tv = coef[TURB_V + SO_C1] * xw[WIND_XV] + coef[TURB_V + SO_C2] * xw[WIND_XV + 1]
+        tz = coef[TURB_W + SO_C1] * xw[WIND_XW] + coef[TURB_W + SO_C2] * xw[WIND_XW + 1]
+        tx = tu * coef[TURB_COS] - tv * coef[TURB_SIN]  # turbulence axes → NWU
+        ty = tu * coef[TURB_SIN] + tv * coef[TURB_COS]
+    for gi in range(gusts.shape[0]):  # rows [t_start, D, a_x, a_y, a_z]: 1-cosine pulses
+        age = t - gusts[gi, 0]
+        if 0.0 <= age <= gusts[gi, 1]:
+            f = 0.5 * (1.0 - math.cos(2.0 * math.pi * age / gusts[gi, 1]))
+            tx += f * gusts[gi, 2]
+            ty += f * gusts[gi, 3]
+            tz += f * gusts[gi, 4]
+    xw[WIND_AIR] = prm[P_WIND_MEAN] + tx
+    xw[WIND_AIR + 1] = prm[P_WIND_MEAN + 1] + ty
+    xw[WIND_AIR + 2] = prm[P_WIND_MEAN + 2] + tz
+    return row
+
+
+# ---- equations of motion --------------------------------------------------------------------------
+
+
+@njit(cache=True, inline="always")
+def rotor_thrust_torques(ys, A, u):
+    """U1..U4 [N, N·m] = A·W² of the rotor speeds ys[12:16] into ``u`` (Eq. 3.19/3.23); with a motor
+    lag this is the U acting (without one, the mixer's U is applied as is)."""
+    for r in range(4):
+        u[r] = 0.0
+        for q in range(4):
+            u[r] += A[r, q] * ys[12 + q] * ys[12 + q]
+
+
+@njit(cache=True, inline="always")
+def derivative(ys, u, delta, xw, prm, w_cmd, xdot):
+    """ẋ (16,) into ``xdot`` at state ``ys`` (16: Eq. 3.38 state + rotor speeds) for U ``u``.
+
+    delta: Δ (6,); xw: wind state (air velocity at WIND_AIR); w_cmd: the speeds the rotors follow.
+    Returns cos φ cos θ (vertical component of the thrust axis, for the ground model).
+    """
+    g, inv_m, c_m = prm[P_G], prm[P_INV_MASS], prm[P_DRAG_PER_MASS]
+    inv_ix, inv_iy, inv_iz = prm[P_INV_IX], prm[P_INV_IY], prm[P_INV_IZ]
+    a_phi, a_theta, a_psi = prm[P_A_PHI], prm[P_A_THETA], prm[P_A_PSI]
+    ir_x, ir_y, inv_tau = prm[P_IR_X], prm[P_IR_Y], prm[P_INV_TAU]
+    vw_x, vw_y, vw_z = xw[WIND_AIR], xw[WIND_AIR + 1], xw[WIND_AIR + 2]
+    om = -ys[12] + ys[13] - ys[14] + ys[15]  # Ω_r, Eq. 3.24/3.25
+    sph, cph = math.sin(ys[PHI]), math.cos(ys[PHI])
+    sth, cth = math.sin(ys[THETA]), math.cos(ys[THETA])
+    sps, cps = math.sin(ys[PSI]), math.cos(ys[PSI])
+    phid, thd, psid = ys[PHID], ys[THETAD], ys[PSID]
+    u1m = u[0] * inv_m
+    xdot[X] = ys[XD]  # Eq. 3.39
+    xdot[XD] = (cph * sth * cps + sph * sps) * u1m + delta[0] + c_m * (vw_x - ys[XD])
+    xdot[Y] = ys[YD]
+    xdot[YD] = (cph * sth * sps - sph * cps) * u1m + delta[1] + c_m * (vw_y - ys[YD])
+    xdot[Z] = ys[ZD]
+    xdot[ZD] = -g + cph * cth * u1m + delta[2] + c_m * (vw_z - ys[ZD])
+    xdot[PHI] = phid
+    xdot[PHID] = thd * psid * a_phi - ir_x * thd * om + u[1] * inv_ix + delta[3]
+    xdot[THETA] = thd
+    xdot[THETAD] = phid * psid * a_theta - ir_y * phid * om + u[2] * inv_iy + delta[4]
+    xdot[PSI] = psid
+    xdot[PSID] = phid * thd * a_psi + u[3] * inv_iz + delta[5]
+    for r in range(4):  # motor lag Ẇ = (W_cmd − W)/τ (zero without lag)
+        xdot[12 + r] = (w_cmd[r] - ys[12 + r]) * inv_tau
+    return cph * cth
+
+
+# ---- ground ---------------------------------------------------------------------------------------
+
+
+@njit(cache=True, inline="always")
+def ground_settle(y, xdot, cos_tilt, gnd):
+    """At a step start: rest on the ground if z ≤ 0 and z̈ ≤ GROUND_EPS (module doc); returns
+    whether it rests (then ẋ[:12] is zeroed: the rigid body does not move during the step)."""
+    held = y[Z] <= 0.0 and xdot[ZD] <= GROUND_EPS
+    if held:
+        y[Z] = 0.0
+        for j in (XD, YD, ZD, PHID, THETAD, PSID):
+            y[j] = 0.0
+        if gnd[G_HARD] > 0.0:  # beyond the landing gear: stays as it hit
+            gnd[G_AIR_COS] = cos_tilt
+        else:  # the gear settles it level (yaw kept)
+            y[PHI] = 0.0
+            y[THETA] = 0.0
+            gnd[G_AIR_COS] = 1.0
+        for j in range(12):
+            xdot[j] = 0.0
+    else:
+        gnd[G_AIR_COS] = min(gnd[G_AIR_COS], cos_tilt)
+    return held
+
+
+@njit(cache=True, inline="always")
+def _acos(c):
+    return math.acos(min(max(c, -1.0), 1.0))
+
+
+@njit(cache=True, inline="always")
+def ground_touchdown(y, gnd, t, prm, first):
+    """At a step end below the plane: record the impact (merged by maxima with earlier touchdowns
+    of the same call unless ``first``), then clamp z and a downward ż to 0."""
+    vz = max(-y[ZD], 0.0)
+    vh = math.hypot(y[XD], y[YD])
+    tilt = _acos(math.cos(y[PHI]) * math.cos(y[THETA]))
+    max_tilt = max(_acos(gnd[G_AIR_COS]), tilt)
+    hard = 1.0 if (vz > prm[P_GEAR_SPEED] or tilt > prm[P_GEAR_TILT]) else 0.0
+    if first:
+        gnd[G_VZ], gnd[G_VH], gnd[G_TILT], gnd[G_MAX_TILT], gnd[G_HARD] = vz, vh, tilt, max_tilt, hard
+    else:  # several in one call: one report, the largest of each quantity
+        gnd[G_VZ] = max(gnd[G_VZ], vz)
+        gnd[G_VH] = max(gnd[G_VH], vh)
+        gnd[G_TILT] = max(gnd[G_TILT], tilt)
+        gnd[G_MAX_TILT] = max(gnd[G_MAX_TILT], max_tilt)
+        gnd[G_HARD] = max(gnd[G_HARD], hard)
+    gnd[G_COUNT] += 1.0
+    gnd[G_T] = t
+    y[Z] = 0.0
+    if y[ZD] < 0.0:
+        y[ZD] = 0.0
+
+
+# ---- the integrator -------------------------------------------------------------------------------
+
+
+@njit(cache=True, inline="always")
+def _lumped_advance(lump, onset, onset_half_step, ph_s, ph_c, rot_s, rot_c, delta):
+    """Δ half a step later into ``delta``; returns the new onset e^{−t/τ_b}."""
+    onset *= onset_half_step
+    lumped_half_step(ph_s, ph_c, rot_s, rot_c)
+    lumped_value(lump, onset, ph_s, delta)
+    return onset
+
+
+@njit(cache=True, inline="always")
+def _stage(y, k, h, ys):
+    """RK4 stage point ys = y + h·k."""
+    for j in range(16):
+        ys[j] = y[j] + h * k[j]
+
+
+@njit(cache=True, inline="always")
+def _accumulate(acc, k, w):
+    """acc += w·k (the RK4 weights)."""
+    for j in range(16):
+        acc[j] += w * k[j]
+
+
+@njit(cache=True, inline="always")
+def _freeze_rigid_body(k):
+    for j in range(12):
+        k[j] = 0.0
+
+
+@njit(cache=True, inline="always")
+def _report(y, u, delta, xw, k, held, prm, out):
+    """Diagnostics at the end time into ``out`` (layout OUT_*)."""
+    for c in range(6):
+        out[OUT_DIST + c] = delta[c]
+    for c in range(3):  # plus the wind-drag acceleration c (v_w − v)/m
+        out[OUT_DIST + c] += prm[P_DRAG_PER_MASS] * (xw[WIND_AIR + c] - y[XD + 2 * c])
+        out[OUT_WIND + c] = xw[WIND_AIR + c]
     out[OUT_HELD] = 1.0 if held else 0.0
     for j in range(16):
-        out[OUT_DERIV + j] = kc[j]
+        out[OUT_DERIV + j] = k[j]
+    for r in range(4):
+        out[OUT_U + r] = u[r]
+
+
+@njit(cache=True)
+def integrate(y, n, step0, prm, A, u_mix, w_cmd, lump, xw, turb, noise, gusts, gnd, out):
+    """Integrate ``n`` classic RK4 steps in place; diagnostics at the end time into ``out``.
+
+    y (16,) state + rotor speeds; step0 global index of the first step (t = (step0 + i)·dt);
+    prm (P_LEN,) :func:`kernel_params`; A (4, 4) allocation; u_mix (4,) the mixer's U;
+    w_cmd (4,) commanded rotor speeds; lump (6, LUMPED_COLS) lumped profile; xw wind state and
+    turb (TURB_COEF_LEN,) turbulence coefficients (sim_vehicle.disturbance layouts); noise (k, 5)
+    unit white noise, one row per turbulence update in this call; gusts (k, 5) gust events;
+    gnd (G_LEN,) ground-contact state; out (OUT_LEN,).  Everything but the inputs is updated.
+    """
+    dt = prm[P_DT]
+    every = int(prm[P_WIND_EVERY])
+    wind_on = prm[P_WIND_ON] > 0.0
+    lag = prm[P_INV_TAU] > 0.0
+    u = np.empty(4)  # U acting
+    if not lag:  # no motor lag: the mixer's U, the rotors turn at the mixer's speeds
+        for r in range(4):
+            u[r] = u_mix[r]
+            y[12 + r] = w_cmd[r]
+    ys = np.empty(16)
+    k = np.empty(16)  # derivative at the latest stage
+    acc = np.empty(16)  # k1 + 2 k2 + 2 k3
+    delta = np.empty(6)
+    nsin = (lump.shape[1] - 1) // LUMPED_STRIDE
+    ph_s, ph_c = np.empty((6, nsin)), np.empty((6, nsin))
+    rot_s, rot_c = np.empty((6, nsin)), np.empty((6, nsin))
+    lumped_start(lump, step0 * dt, dt, ph_s, ph_c, rot_s, rot_c)
+    onset = math.exp(-step0 * dt / prm[P_BIAS_TAU])
+    onset_half_step = math.exp(-0.5 * dt / prm[P_BIAS_TAU])
+    lumped_value(lump, onset, ph_s, delta)
+    row = 0
+    if wind_on and n > 0 and step0 % every == 0:
+        row = wind_update(xw, turb, noise, row, gusts, step0 * dt, prm)
+    if lag:
+        rotor_thrust_torques(y, A, u)
+    cos_tilt = derivative(y, u, delta, xw, prm, w_cmd, k)  # k1 of the first step
+    held = ground_settle(y, k, cos_tilt, gnd)
+    touchdowns = 0
+    for i in range(n):
+        acc[:] = k
+        # k2 at t + dt/2
+        _stage(y, k, 0.5 * dt, ys)
+        onset = _lumped_advance(lump, onset, onset_half_step, ph_s, ph_c, rot_s, rot_c, delta)
+        if lag:
+            rotor_thrust_torques(ys, A, u)
+        derivative(ys, u, delta, xw, prm, w_cmd, k)
+        if held:
+            _freeze_rigid_body(k)
+        _accumulate(acc, k, 2.0)
+        # k3 at t + dt/2
+        _stage(y, k, 0.5 * dt, ys)
+        if lag:
+            rotor_thrust_torques(ys, A, u)
+        derivative(ys, u, delta, xw, prm, w_cmd, k)
+        if held:
+            _freeze_rigid_body(k)
+        _accumulate(acc, k, 2.0)
+        # k4 at t + dt
+        _stage(y, k, dt, ys)
+        onset = _lumped_advance(lump, onset, onset_half_step, ph_s, ph_c, rot_s, rot_c, delta)
+        if lag:
+            rotor_thrust_torques(ys, A, u)
+        derivative(ys, u, delta, xw, prm, w_cmd, k)
+        if held:
+            _freeze_rigid_body(k)
+        for j in range(16):
+            y[j] += dt / 6.0 * (acc[j] + k[j])
+        t_next = (step0 + i + 1) * dt
+        if y[Z] < 0.0:
+            ground_touchdown(y, gnd, t_next, prm, touchdowns == 0)
+            touchdowns += 1
+        # next step start: wind update if due (the last one belongs to the next call), k1, ground
+        if wind_on and i + 1 < n and (step0 + i + 1) % every == 0:
+            row = wind_update(xw, turb, noise, row, gusts, t_next, prm)
+        if lag:
+            rotor_thrust_torques(y, A, u)
+        cos_tilt = derivative(y, u, delta, xw, prm, w_cmd, k)
+        held = ground_settle(y, k, cos_tilt, gnd)
+    _report(y, u, delta, xw, k, held, prm, out)
 
 
 def kernel_params(p: VehicleParams, config: SimConfig, wind: WindModel) -> np.ndarray:
-    """The kernel's parameter vector
-    [m, g, Ix, Iy, Iz, Ir, τ, c, dt, every, τ_b, v̄_w (3), wind_on, gear speed, gear tilt]."""
+    """The kernel's parameter vector (P_LEN,), entries named P_* (see their comment)."""
     ix, iy, iz = p.true_inertia
     tau = 0.0 if p.ideal_actuators else p.motor_tau
     drag = p.drag_coeff if wind.active else 0.0
-    return np.array(
-        [
-            p.true_mass,
-            p.g,
-            ix,
-            iy,
-            iz,
-            p.Ir,
-            tau,
-            drag,
-            config.dt,
-            float(wind.update_every),
-            LUMPED_BIAS_TAU,
-            *wind.mean,
-            1.0 if wind.active else 0.0,
-            p.gear_max_speed,
-            p.gear_max_tilt,
-        ]
-    )
+    m = p.true_mass
+    prm = np.zeros(P_LEN)
+    prm[P_G] = p.g
+    prm[P_INV_MASS] = 1.0 / m
+    prm[P_DRAG_PER_MASS] = drag / m
+    prm[P_INV_IX], prm[P_INV_IY], prm[P_INV_IZ] = 1.0 / ix, 1.0 / iy, 1.0 / iz
+    prm[P_A_PHI], prm[P_A_THETA], prm[P_A_PSI] = (iy - iz) / ix, (iz - ix) / iy, (ix - iy) / iz
+    prm[P_IR_X], prm[P_IR_Y] = p.Ir / ix, p.Ir / iy
+    prm[P_INV_TAU] = 1.0 / tau if tau > 0.0 else 0.0
+    prm[P_DT] = config.dt
+    prm[P_WIND_EVERY] = float(wind.update_every)
+    prm[P_BIAS_TAU] = LUMPED_BIAS_TAU
+    prm[P_WIND_MEAN : P_WIND_MEAN + 3] = wind.mean
+    prm[P_WIND_ON] = 1.0 if wind.active else 0.0
+    prm[P_GEAR_SPEED] = p.gear_max_speed
+    prm[P_GEAR_TILT] = p.gear_max_tilt
+    return prm
 
 
 @dataclass(frozen=True, slots=True)
@@ -343,11 +480,12 @@ class Vehicle:
     """The simulated quadrotor: true state, actuators, ground, disturbances (model frame).
 
     Parameters: ``params`` true physical parameters; ``config`` simulation settings (dt, seed,
-    disturbances).  Attributes (read them after :meth:`step`):
+    disturbances).  Attributes (read them after :meth:`step`; arrays are views, copy to keep):
 
     t [s] simulation time; state (12,) true state, NWU/FLU, thesis order (Eq. 3.38);
     rotor_speeds (4,) [rad/s] after saturation (the lagged actual speeds when motor_tau > 0);
-    applied_u (4,) U1..U4 [N, N·m] actually applied; landed: True while held by the ground;
+    applied_u (4,) U1..U4 [N, N·m] actually applied; saturated: the last command was reduced to
+    fit the rotor limits; landed: True while held by the ground;
     touchdowns: number of touchdowns since reset; contact: the last :class:`Contact` (None before
     the first); airborne_max_tilt [rad]: largest tilt since the vehicle last rested on the ground.
     """
@@ -361,8 +499,16 @@ class Vehicle:
         self.params = params
         self.config = config
         self.mixer = Mixer.from_params(params)
+        # what step() passes on each call, looked up once
+        mx = self.mixer
+        self._A, self._A_inv, self._w2_max = mx.allocation, mx.allocation_inv, mx.w2_max
+        self._ideal = params.ideal_actuators
+        self._dt = config.dt
+        self._y = np.zeros(16)  # state (12) + rotor speeds (4), the kernel's layout
         self._out = np.zeros(OUT_LEN)
         self._gnd = np.zeros(G_LEN)
+        self._w_cmd = np.zeros(4)
+        self._u_mix = np.zeros(4)
         self._contact: Contact | None = None
         self.reset()
 
@@ -373,10 +519,9 @@ class Vehicle:
         self.wind = WindModel(self.config, np.random.default_rng(wind_seq))
         self._prm = kernel_params(self.params, self.config, self.wind)
         self._step_count = 0
-        self._state = np.zeros(12)
-        self.rotor_speeds = np.zeros(4)
-        self.applied_u = np.zeros(4)
-        self._w_cmd = np.zeros(4)
+        self._y[:] = 0.0
+        self._w_cmd[:] = 0.0
+        self._u_mix[:] = 0.0
         self.saturated = False
         self._gnd[:] = 0.0
         self._gnd[G_AIR_COS] = 1.0
@@ -387,22 +532,32 @@ class Vehicle:
     @property
     def t(self) -> float:
         """Simulation time [s] (integer step count × dt, no accumulated rounding)."""
-        return self._step_count * self.config.dt
+        return self._step_count * self._dt
 
     @property
     def state(self) -> np.ndarray:
         """True state (12,), model frame, thesis order.  Assigning copies (tests place the vehicle)."""
-        return self._state
+        return self._y[:12]
 
     @state.setter
     def state(self, value: np.ndarray) -> None:
         v = np.asarray(value, dtype=float)
         if v.shape != (12,) or not np.all(np.isfinite(v)):
             raise ValueError("state must be 12 finite numbers")
-        self._state[:] = v
+        self._y[:12] = v
         self._gnd[G_HARD] = 0.0  # a placed vehicle has no impact history to rest in
         self._gnd[G_AIR_COS] = 1.0
         self._run(0)
+
+    @property
+    def rotor_speeds(self) -> np.ndarray:
+        """Rotor speeds W1..W4 [rad/s] (4,)."""
+        return self._y[12:16]
+
+    @property
+    def applied_u(self) -> np.ndarray:
+        """U1..U4 [N, N·m] actually applied at the current time (4,)."""
+        return self._out[OUT_U : OUT_U + 4]
 
     @property
     def landed(self) -> bool:
@@ -433,7 +588,7 @@ class Vehicle:
     @property
     def tilt(self) -> float:
         """Current angle between the thrust axis and world up, acos(cos φ cos θ) [rad] in [0, π]."""
-        c = math.cos(self._state[PHI]) * math.cos(self._state[THETA])
+        c = math.cos(self._y[PHI]) * math.cos(self._y[THETA])
         return math.acos(min(max(c, -1.0), 1.0))
 
     @property
@@ -448,11 +603,7 @@ class Vehicle:
         Channels x, y, z [m/s², NWU] and φ, θ, ψ [rad/s²] — what a controller sees as Δ in
         Eq. 4.17-4.22 (parameter uncertainty not included).
         """
-        d = self._out[OUT_DIST : OUT_DIST + 6].copy()
-        c, m = self._prm[7], self._prm[0]
-        vel = self._state[[XD, YD, ZD]]
-        d[:3] += c * (self._out[OUT_WIND : OUT_WIND + 3] - vel) / m
-        return d
+        return self._out[OUT_DIST : OUT_DIST + 6].copy()
 
     def wind_now(self) -> np.ndarray:
         """Air velocity at the vehicle [m/s], NWU (mean + turbulence + gusts)."""
@@ -460,7 +611,7 @@ class Vehicle:
 
     def acceleration(self) -> np.ndarray:
         """Current linear acceleration (ẍ, ÿ, z̈) [m/s², NWU] (zero while landed)."""
-        return self._out[OUT_DERIV + 1 : OUT_DERIV + 6 : 2].copy()
+        return self._out[OUT_DERIV + XD : OUT_DERIV + ZD + 1 : 2].copy()
 
     # -- stepping -------------------------------------------------------------------------------
     def step(self, u: np.ndarray, duration: float) -> None:
@@ -470,66 +621,62 @@ class Vehicle:
         duration (callers validate user input first; this is the last line of defence).
         """
         u = np.asarray(u, dtype=float)
-        if u.shape != (4,) or not np.isfinite(u).all():
+        if u.shape != (4,):
             raise ValueError("u must be 4 finite numbers U1..U4")
-        if not math.isfinite(duration) or duration < 0.0:
+        if not 0.0 <= duration < math.inf:
             raise ValueError(f"duration must be a finite number >= 0, got {duration!r}")
-        n = int(round(duration / self.config.dt))
-        mix = self.mixer.mix_ideal(u) if self.params.ideal_actuators else self.mixer.mix(u)
-        self.saturated = mix.saturated
-        self._w_cmd = mix.rotor_speeds
-        if self._prm[6] <= 0.0:
-            self.rotor_speeds = mix.rotor_speeds.copy()
-            self.applied_u = mix.applied_u
-        self._run(n)
-        if self._prm[6] > 0.0:
-            self.applied_u = self.mixer.forward(self.rotor_speeds)
+        status = allocate(u, self._A, self._A_inv, self._w2_max, self._ideal, self._w_cmd, self._u_mix)
+        if status < 0:  # non-finite: nothing was written
+            raise ValueError("u must be 4 finite numbers U1..U4")
+        self.saturated = status > 0
+        self._run(int(round(duration / self._dt)))
 
     def _run(self, n: int) -> None:
-        wind = self.wind
         k0 = self._step_count
-        t_end = (k0 + n) * self.config.dt
-        every = wind.update_every
-        updates = (k0 + n - 1) // every - (k0 - 1) // every if n > 0 else 0
-        s = self._state
+        wind = self.wind
         if wind.active:
+            t_end = (k0 + n) * self._dt
+            every = wind.update_every
+            updates = (k0 + n - 1) // every - (k0 - 1) // every if n > 0 else 0
+            s = self._y
             airspeed = math.hypot(s[XD] - wind.mean[0], s[YD] - wind.mean[1], s[ZD] - wind.mean[2])
-            turb_c = wind.coefficients(s[Z], airspeed)
+            turb = wind.coefficients(s[Z], airspeed)
             gusts = wind.gusts_until(t_end)
+            noise = wind.noise(updates)
         else:
-            turb_c = _NO_TURB
-            gusts = _NO_GUSTS
-        noise = wind.noise(updates)
+            turb, gusts, noise = _NO_TURB, _NO_EVENTS, _NO_EVENTS
         self._kernel(
-            s,
-            self.rotor_speeds,
-            n,
-            k0,
-            self._prm,
-            self.mixer.allocation,
-            self.applied_u,
-            self._w_cmd,
-            self._lump,
-            wind.kernel_state,
-            turb_c,
-            noise,
-            gusts,
-            self._gnd,
-            self._out,
-        )
+            self._y, n, k0, self._prm, self._A, self._u_mix, self._w_cmd, self._lump,
+            wind.kernel_state, turb, noise, gusts, self._gnd, self._out,
+        )  # fmt: skip
         self._step_count = k0 + n
         if wind.active:
             wind.forget_before(t_end)
 
 
+def _interpreted(*kernels) -> dict[str, types.FunctionType]:
+    """The kernels' Python sources as plain functions that call each other's plain versions (the
+    compiled helpers are module globals; these clones see the plain ones under the same names)."""
+    env = dict(globals())
+    for k in kernels:
+        f = k.py_func
+        env[f.__name__] = types.FunctionType(f.__code__, env, f.__name__, f.__defaults__, f.__closure__)
+    return env
+
+
+_PLAIN = _interpreted(
+    lumped_start, lumped_half_step, lumped_value, _lumped_advance, _second_order_step, wind_update,
+    rotor_thrust_torques, derivative, ground_settle, _acos, ground_touchdown, _stage, _accumulate,
+    _freeze_rigid_body, _report, integrate,
+)  # fmt: skip
+
+
 class PythonVehicle(Vehicle):
-    """The same vehicle integrated by the Python interpreter (``integrate.py_func``).
+    """The same vehicle integrated by the Python interpreter (the kernel's source, uncompiled; the
+    mixer's allocation stays compiled).  Only for the benchmark baseline and a consistency test."""
 
-    Only for the benchmark baseline and the compiled-vs-interpreted consistency test.
-    """
-
-    _kernel = staticmethod(integrate.py_func)
+    _kernel = staticmethod(_PLAIN["integrate"])
 
 
 _NO_TURB = np.zeros(TURB_COEF_LEN)
-_NO_GUSTS = np.zeros((0, 5))
+_NO_EVENTS = np.zeros((0, 5))

@@ -93,8 +93,12 @@ def allocate(u, A, inv, w2_max, ideal, w_out, u_out):
 
     A (4, 4) allocation (Eq. 3.19, 3.23), inv its inverse, w2_max = Ω_max².  ``ideal``: apply U
     exactly, speeds √max(W², 0) unclipped above.  Otherwise the saturation of the module doc.
-    Returns True when the command was reduced.
+    Returns 1 when the command was reduced, 0 when it fits, and -1 (writing nothing) when ``u``
+    is not finite.
     """
+    for i in range(4):
+        if not math.isfinite(u[i]):
+            return -1
     w2 = np.empty(4)
     for i in range(4):
         w2[i] = inv[i, 0] * u[0] + inv[i, 1] * u[1] + inv[i, 2] * u[2] + inv[i, 3] * u[3]
@@ -104,7 +108,7 @@ def allocate(u, A, inv, w2_max, ideal, w_out, u_out):
         for i in range(4):
             w_out[i] = math.sqrt(max(w2[i], 0.0))
             u_out[i] = u[i]
-        return False
+        return 0
     tol = 1e-12 * w2_max
     saturated = not (lo >= -tol and hi <= w2_max + tol)  # else feasible up to rounding: clip
     if saturated:
@@ -125,7 +129,7 @@ def allocate(u, A, inv, w2_max, ideal, w_out, u_out):
         w_out[i] = math.sqrt(w2[i])
     for r in range(4):
         u_out[r] = A[r, 0] * w2[0] + A[r, 1] * w2[1] + A[r, 2] * w2[2] + A[r, 3] * w2[3]
-    return saturated
+    return 1 if saturated else 0
 
 
 class Mixer:
@@ -167,8 +171,10 @@ class Mixer:
     def _run(self, u: np.ndarray, ideal: bool) -> MixResult:
         u = np.ascontiguousarray(u, dtype=float)
         w, applied = np.empty(4), np.empty(4)
-        sat = allocate(u, self.allocation, self.allocation_inv, self.w2_max, ideal, w, applied)
-        return MixResult(w, applied, bool(sat))
+        status = allocate(u, self.allocation, self.allocation_inv, self.w2_max, ideal, w, applied)
+        if status < 0:
+            raise ValueError("u must be 4 finite numbers U1..U4")
+        return MixResult(w, applied, status > 0)
 
     def mix(self, u: np.ndarray) -> MixResult:
         """Rotor speeds for U within [0, Ω_max], priority thrust > roll/pitch > yaw (module doc)."""

@@ -375,9 +375,16 @@ def test_physics_benchmark_reports_both_paths_and_writes_json(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "real-time factor" in printed and "median" in printed
     assert "best repeat" in printed and "worst repeat" in printed and "judged on the median" in printed
+    assert "Vehicle.step" in printed and "kernel alone" in printed and "overhead" in printed
     import json
 
-    assert json.loads(out.read_text())["target_realtime_factor"] == 50.0
+    saved = json.loads(out.read_text())
+    assert saved["target_realtime_factor"] == 50.0
+    c = saved["step_call"]
+    assert c["physics_steps_per_call"] == 40 and c["calls_per_100s_flight"] == 25_000
+    assert c["overhead_us_per_call"] == pytest.approx(c["step_us_per_call"] - c["kernel_us_per_call"])
+    assert c["step_over_kernel"] == pytest.approx(c["step_us_per_call"] / c["kernel_us_per_call"])
+    assert c["step_s_per_100s_flight"] == pytest.approx(25_000 * c["step_us_per_call"] * 1e-6)
 
 
 def test_result_does_not_depend_on_how_a_hold_is_split_into_calls():
