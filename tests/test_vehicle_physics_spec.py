@@ -64,7 +64,8 @@ def airframes(draw) -> VehicleParams:
 @st.composite
 def states(draw, z_lo: float = -0.02, z_hi: float = 50.0) -> np.ndarray:
     """(16,): Eq. 3.38 state (any attitude, fast rates) + rotor speeds."""
-    x = np.array([draw(finite(-20.0, 20.0)) for _ in range(12)] + [draw(finite(0.0, 1500.0)) for _ in range(4)])
+    rigid = [draw(finite(-20.0, 20.0)) for _ in range(12)]
+    x = np.array(rigid + [draw(finite(0.0, 1500.0)) for _ in range(4)])
     x[Z] = draw(finite(z_lo, z_hi))
     for j in (PHI, THETA, PSI):
         x[j] = draw(finite(-math.pi, math.pi))
@@ -218,7 +219,8 @@ def test_one_kernel_step_is_one_specification_step(data, p, x, wind):
     if touch is not None:
         assert gnd[kern.G_T] == pytest.approx(t0 + dt, abs=1e-12)
         reported = gnd[[kern.G_VZ, kern.G_VH, kern.G_TILT, kern.G_MAX_TILT]]
-        assert_close(reported, [touch.vertical_speed, touch.horizontal_speed, touch.tilt, touch.max_tilt], "impact")
+        expected = [touch.vertical_speed, touch.horizontal_speed, touch.tilt, touch.max_tilt]
+        assert_close(reported, expected, "impact")
         assert gnd[kern.G_HARD] == float(touch.hard)
     event("touchdown, hard" if touch is not None and touch.hard else "touchdown" if touch else "no touchdown")
     event("rests during the step" if held else "moves during the step")
