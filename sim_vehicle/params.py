@@ -1,8 +1,18 @@
-"""Vehicle parameters and simulation settings: plain data, loadable from TOML.
+"""Vehicle parameters and simulation settings: plain data, loadable from TOML airframe files.
 
-Defaults are Table 4.1 of the thesis.  A vehicle file is a TOML document with optional tables
-``[vehicle]`` (fields of :class:`VehicleParams`) and ``[sim]`` (fields of :class:`SimConfig`);
-flags on the command line override the file.
+Defaults are Table 4.1 of the thesis.  An airframe file (``examples/airframes/*.toml``) has three
+optional tables, keys = field names:
+
+* ``[airframe]`` — the nominal parameters both sides read (:data:`AIRFRAME_KEYS`: mass, g, Ix, Iy,
+  Iz, Ir, b, d, l, omega_max); the controller (``quadlink fly --vehicle``) reads only this table;
+* ``[truth]`` — simulator-only deviations of the real vehicle from the nominal one
+  (:data:`TRUTH_KEYS`: mass_scale, inertia_scale, motor_tau, ideal_actuators, drag_coeff,
+  gear_max_speed, gear_max_tilt);
+* ``[sim]`` — simulation settings (fields of :class:`SimConfig`: dt, seed, disturbance, wind ...).
+
+``[airframe]`` and ``[truth]`` together are :class:`VehicleParams`.  Flags on the command line
+override the file.  :func:`vehicle_file_text` writes the schema (every field), so a run can be
+repeated from its file.
 """
 
 from __future__ import annotations
@@ -191,32 +201,89 @@ class SimConfig:
             raise ConfigError("home latitude/longitude out of range")
 
 
+#: ``[airframe]``: the nominal parameters, read by the controller and the simulator alike.
+AIRFRAME_KEYS = ("mass", "g", "Ix", "Iy", "Iz", "Ir", "b", "d", "l", "omega_max")
+#: ``[truth]``: how the simulated vehicle deviates from its nominal airframe (simulator only).
+TRUTH_KEYS = (
+    "mass_scale", "inertia_scale", "motor_tau", "ideal_actuators", "drag_coeff", "gear_max_speed",
+    "gear_max_tilt",
+)  # fmt: skip
+#: ``[sim]``: simulation settings (:class:`SimConfig` without its free-form ``extra``).
+SIM_KEYS = tuple(f.name for f in fields(SimConfig) if f.name != "extra")
+_TABLES = {"airframe": AIRFRAME_KEYS, "truth": TRUTH_KEYS, "sim": SIM_KEYS}
+
+
 def load_vehicle_file(path: str | Path) -> tuple[VehicleParams, SimConfig]:
-    """Read a TOML vehicle file → (VehicleParams, SimConfig).  Raises :class:`ConfigError`."""
+    """Read an airframe file (module doc) → (VehicleParams, SimConfig).  Raises :class:`ConfigError`
+    with one line naming the file and the bad table or key."""
     p = Path(path)
     try:
-        data = tomllib.loads(p.read_text())
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ConfigError(f"vehicle file not found: {p}") from None
+    except IsADirectoryError:
+        raise ConfigError(f"vehicle file {p} is a directory") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"cannot read vehicle file {p}: {exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"vehicle file {p} is not valid TOML: {exc}") from None
-    unknown_tables = sorted(set(data) - {"vehicle", "sim"})
+    if "vehicle" in data:
+        raise ConfigError(
+            f"vehicle file {p}: the [vehicle] table is gone; put the nominal parameters in [airframe] "
+            f"({', '.join(AIRFRAME_KEYS)}) and the simulator-only ones in [truth] ({', '.join(TRUTH_KEYS)}); "
+            "see examples/airframes/"
+        )
+    unknown_tables = sorted(set(data) - set(_TABLES))
     if unknown_tables:
-        raise ConfigError(f"vehicle file {p}: unknown tables {unknown_tables}; use [vehicle] and [sim]")
+        raise ConfigError(
+            f"vehicle file {p}: unknown tables {unknown_tables}; use [airframe], [truth] and [sim]"
+        )
+    tables: dict[str, dict[str, Any]] = {}
+    for name, keys in _TABLES.items():
+        table = data.get(name, {})
+        if not isinstance(table, dict):
+            raise ConfigError(f"vehicle file {p}: {name} must be a table ([{name}])")
+        for key in table:
+            if key not in keys:
+                home = next((t for t, k in _TABLES.items() if key in k), None)
+                hint = f"it belongs in [{home}]" if home else f"known: {', '.join(keys)}"
+                raise ConfigError(f"vehicle file {p}: unknown key {key!r} in [{name}]; {hint}")
+        tables[name] = table
     return (
-        _build(VehicleParams, data.get("vehicle", {}), p),
-        _build(SimConfig, data.get("sim", {}), p),
+        _build(VehicleParams, {**tables["airframe"], **tables["truth"]}, p),
+        _build(SimConfig, tables["sim"], p),
     )
 
 
 def _build(cls: type, table: dict[str, Any], path: Path) -> Any:
-    known = {f.name for f in fields(cls) if f.name != "extra"}
-    unknown = sorted(set(table) - known)
-    if unknown:
-        raise ConfigError(f"vehicle file {path}: unknown keys {unknown}; known: {sorted(known)}")
     try:
         return cls(**table)  # not replace(cls(), ...): an unset omega_max stays automatic
+    except ConfigError as exc:
+        raise ConfigError(f"vehicle file {path}: {exc}") from None
     except TypeError as exc:
         raise ConfigError(f"vehicle file {path}: {exc}") from None
+
+
+def vehicle_file_text(params: VehicleParams, config: SimConfig, header: str = "") -> str:
+    """The airframe-file TOML of ``params`` and ``config`` (every field, Ω_max as computed), which
+    :func:`load_vehicle_file` reads back to equal objects; ``header`` becomes leading comments."""
+    lines = [f"# {line}" for line in header.splitlines()]
+    for name, keys in _TABLES.items():
+        source: Any = config if name == "sim" else params
+        if lines:
+            lines.append("")
+        lines.append(f"[{name}]")
+        lines += [f"{key} = {_toml_value(getattr(source, key))}" for key in keys]
+    return "\n".join(lines) + "\n"
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, (bool, np.bool_)):
+        return "true" if v else "false"
+    if isinstance(v, numbers.Integral):
+        return str(int(v))
+    if isinstance(v, numbers.Real):
+        return repr(float(v))  # shortest round-trip form
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    raise TypeError(f"no TOML form for {v!r}")

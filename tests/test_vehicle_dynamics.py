@@ -3,12 +3,21 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from sim_vehicle.dynamics import PSI, PSID, XD, YD, ZD, PythonVehicle, Vehicle, X, Y, Z
-from sim_vehicle.params import ConfigError, SimConfig, VehicleParams, load_vehicle_file
+from sim_vehicle.params import (
+    AIRFRAME_KEYS,
+    TRUTH_KEYS,
+    ConfigError,
+    SimConfig,
+    VehicleParams,
+    load_vehicle_file,
+    vehicle_file_text,
+)
 
 P = VehicleParams()
 MG = P.mass * P.g
@@ -311,7 +320,7 @@ def test_thrust_check_follows_ideal_actuators_and_the_true_weight():
 
 def test_vehicle_file_without_omega_max_keeps_it_automatic(tmp_path):
     f = tmp_path / "heavy.toml"
-    f.write_text("[vehicle]\nmass = 3.0\n")
+    f.write_text("[airframe]\nmass = 3.0\n")
     params, _cfg = load_vehicle_file(f)
     assert params.omega_max == pytest.approx(math.sqrt(2 * 3.0 * P.g / (4 * P.b)))
 
@@ -340,11 +349,11 @@ def test_vehicle_file_errors_are_config_errors(tmp_path):
     with pytest.raises(ConfigError, match="not found"):
         load_vehicle_file(tmp_path / "missing.toml")
     bad = tmp_path / "bad.toml"
-    bad.write_text("[vehicle]\nmass = -2.0\n")
+    bad.write_text("[airframe]\nmass = -2.0\n")
     with pytest.raises(ConfigError, match="mass"):
         load_vehicle_file(bad)
     good = tmp_path / "good.toml"
-    good.write_text("[vehicle]\nmass = 1.5\nmotor_tau = 0.02\n[sim]\ndisturbance = 'thesis'\n")
+    good.write_text("[airframe]\nmass = 1.5\n[truth]\nmotor_tau = 0.02\n[sim]\ndisturbance = 'thesis'\n")
     params, cfg = load_vehicle_file(good)
     v = Vehicle(params, cfg)
     v.step(np.array([1.6 * P.g, 0, 0, 0]), 0.5)
@@ -490,3 +499,91 @@ def test_an_upside_down_vehicle_cannot_lift_off_and_counts_every_touchdown():
     assert v.touchdowns == 2 and not v.contact.hard
     v.reset()
     assert v.touchdowns == 0 and v.contact is None and v.airborne_max_tilt == 0.0
+
+
+# ---- airframe files (examples/airframes/*.toml: [airframe], [truth], [sim]) ----------------------
+
+AIRFRAMES = sorted((Path(__file__).parent.parent / "examples" / "airframes").glob("*.toml"))
+
+
+def test_the_example_airframes_ship():
+    assert {f.stem for f in AIRFRAMES} >= {"thesis", "hummingbird"}
+
+
+@pytest.mark.parametrize("path", AIRFRAMES, ids=lambda p: p.stem)
+def test_every_example_airframe_loads_hovers_and_uses_all_three_tables(path):
+    from sim_vehicle.params import tomllib  # tomli on Python 3.10
+
+    data = tomllib.loads(path.read_text(encoding="utf-8"))
+    assert set(data) == {"airframe", "truth", "sim"}
+    assert set(data["airframe"]) == set(AIRFRAME_KEYS) and set(data["truth"]) == set(TRUTH_KEYS)
+    params, config = load_vehicle_file(path)
+    v = airborne(params, config, z=5.0)
+    v.step(np.array([params.true_mass * params.g, 0.0, 0.0, 0.0]), 0.5)  # hover thrust holds it
+    assert not v.landed and abs(v.state[Z] - 5.0) < 0.2 and not v.saturated
+
+
+def test_thesis_airframe_is_table_4_1():
+    params, config = load_vehicle_file(next(f for f in AIRFRAMES if f.stem == "thesis"))
+    assert params == VehicleParams() and config == SimConfig()  # the defaults are Table 4.1
+
+
+def test_hummingbird_comments_match_its_numbers():
+    """The file's stated derived figures (thrust-to-weight, hover-speed drag) follow from its values."""
+    params, _ = load_vehicle_file(next(f for f in AIRFRAMES if f.stem == "hummingbird"))
+    full_thrust = 4 * params.b * params.omega_max**2
+    assert full_thrust == pytest.approx(50.0, rel=0.01)
+    assert full_thrust / (params.mass * params.g) == pytest.approx(10.0, rel=0.03)
+    hover_speed = math.sqrt(params.mass * params.g / (4 * params.b))
+    assert params.drag_coeff == pytest.approx(1.19e-4 * 4 * hover_speed, rel=0.02)  # RotorPy k_d
+
+
+def test_old_vehicle_table_is_a_clear_one_line_error(tmp_path):
+    f = tmp_path / "old.toml"
+    f.write_text("[vehicle]\nmass = 1.5\n[sim]\nseed = 2\n")
+    with pytest.raises(ConfigError) as exc:
+        load_vehicle_file(f)
+    msg = str(exc.value)
+    assert "\n" not in msg and "[airframe]" in msg and "[truth]" in msg and "[vehicle]" in msg
+
+
+@pytest.mark.parametrize(
+    ("text", "needle"),
+    [
+        ("[airframe]\nmotor_tau = 0.02\n", "'motor_tau' in [airframe]; it belongs in [truth]"),
+        ("[truth]\nmass = 2.0\n", "'mass' in [truth]; it belongs in [airframe]"),
+        ("[sim]\nmass = 2.0\n", "belongs in [airframe]"),
+        ("[airframe]\nmasss = 2.0\n", "unknown key 'masss' in [airframe]; known: mass, g"),
+        ("[wind]\nspeed = 2.0\n", "unknown tables ['wind']"),
+        ("airframe = 3\n", "airframe must be a table"),
+        ("[truth]\ngear_max_tilt = 9.0\n", "gear_max_tilt must be <= pi"),
+        ("[sim]\nextra = 1\n", "unknown key 'extra' in [sim]"),
+    ],
+)
+def test_misplaced_or_unknown_keys_name_the_right_table(tmp_path, text, needle):
+    f = tmp_path / "bad.toml"
+    f.write_text(text)
+    with pytest.raises(ConfigError) as exc:
+        load_vehicle_file(f)
+    assert needle in str(exc.value) and "\n" not in str(exc.value)
+    assert str(f) in str(exc.value)
+
+
+def test_vehicle_file_text_round_trips(tmp_path):
+    params = VehicleParams(
+        mass=1.4, Ir=5e-5, motor_tau=0.01, ideal_actuators=True, mass_scale=1.1, gear_max_speed=2.0
+    )
+    config = SimConfig(
+        dt=5e-4, seed=7, disturbance="thesis", disturbance_scale=0.15, turbulence="light", gusts=True
+    )
+    f = tmp_path / "rt.toml"
+    f.write_text(vehicle_file_text(params, config, header="written by a test\nsecond line"))
+    text = f.read_text()
+    assert text.startswith("# written by a test\n# second line\n")
+    assert load_vehicle_file(f) == (params, config)
+    assert f"omega_max = {params.omega_max!r}" in text  # Ω_max as computed, not "automatic"
+
+
+def test_a_directory_is_not_a_vehicle_file(tmp_path):
+    with pytest.raises(ConfigError, match="is a directory"):
+        load_vehicle_file(tmp_path)

@@ -27,8 +27,9 @@ def run_cli(*args: str, timeout: float = 30.0) -> subprocess.CompletedProcess:
     [
         (["--vehicle", "/nonexistent/quad.toml"], None, "not found"),
         (["--vehicle", "{file}"], "this is = = not toml", "not valid TOML"),
-        (["--vehicle", "{file}"], "[vehicle]\nmass = -1.0\n", "mass"),
-        (["--vehicle", "{file}"], "[vehicle]\nmasss = 1.0\n", "unknown keys"),
+        (["--vehicle", "{file}"], "[airframe]\nmass = -1.0\n", "mass"),
+        (["--vehicle", "{file}"], "[airframe]\nmasss = 1.0\n", "unknown key"),
+        (["--vehicle", "{file}"], "[vehicle]\nmass = 1.0\n", "[airframe]"),
         (["--dt", "0.5"], None, "dt"),
     ],
 )
