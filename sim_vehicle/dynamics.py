@@ -506,6 +506,7 @@ class Vehicle:
         self._dt = config.dt
         self._y = np.zeros(16)  # state (12) + rotor speeds (4), the kernel's layout
         self._out = np.zeros(OUT_LEN)
+        self._state, self._rotors, self._applied = self._y[:12], self._y[12:], self._out[OUT_U : OUT_U + 4]
         self._gnd = np.zeros(G_LEN)
         self._w_cmd = np.zeros(4)
         self._u_mix = np.zeros(4)
@@ -537,14 +538,14 @@ class Vehicle:
     @property
     def state(self) -> np.ndarray:
         """True state (12,), model frame, thesis order.  Assigning copies (tests place the vehicle)."""
-        return self._y[:12]
+        return self._state
 
     @state.setter
     def state(self, value: np.ndarray) -> None:
         v = np.asarray(value, dtype=float)
         if v.shape != (12,) or not np.all(np.isfinite(v)):
             raise ValueError("state must be 12 finite numbers")
-        self._y[:12] = v
+        self._state[:] = v
         self._gnd[G_HARD] = 0.0  # a placed vehicle has no impact history to rest in
         self._gnd[G_AIR_COS] = 1.0
         self._run(0)
@@ -552,12 +553,12 @@ class Vehicle:
     @property
     def rotor_speeds(self) -> np.ndarray:
         """Rotor speeds W1..W4 [rad/s] (4,)."""
-        return self._y[12:16]
+        return self._rotors
 
     @property
     def applied_u(self) -> np.ndarray:
         """U1..U4 [N, N·m] actually applied at the current time (4,)."""
-        return self._out[OUT_U : OUT_U + 4]
+        return self._applied
 
     @property
     def landed(self) -> bool:
