@@ -67,8 +67,12 @@ def test_thesis_law_hardly_moves_in_flight():
     assert _max_err(rec)[:3].max() < 0.2
 
 
-def _attitude_chatter(rec):
-    s = rec.s[rec.t > 2.0, 3:5]
+def _attitude_chatter(rec, t_from=2.0):
+    """Sign-change rate of s_φ, s_θ in flight: from t_from until the vehicle is back on the ground
+    (after a crash it rests where it hit and no longer chatters)."""
+    on_ground = np.nonzero((rec.state[:, 4] <= 0.0) & (rec.t > 0.1))[0]
+    t_end = rec.t[on_ground[0]] if on_ground.size else np.inf
+    s = rec.s[(rec.t > t_from) & (rec.t < t_end), 3:5]
     return np.mean(np.sign(s[1:]) != np.sign(s[:-1]))
 
 
@@ -83,7 +87,7 @@ def test_thesis_preset_unstable_at_250hz_digital_stable(ctrl):
     e_bad, e_good = _max_err(bad), _max_err(good)
     assert e_bad[:2].max() > 2.0, e_bad
     if ctrl == "smc":
-        assert _attitude_chatter(bad) > 0.3
+        assert _attitude_chatter(bad, t_from=0.2) > 0.3  # it rings, flips and crashes early on
     assert e_good.max() < 0.03 and _attitude_chatter(good) < 0.05
 
 
