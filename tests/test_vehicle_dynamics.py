@@ -592,10 +592,13 @@ def test_a_directory_is_not_a_vehicle_file(tmp_path):
 @pytest.mark.parametrize("path", AIRFRAMES, ids=lambda p: p.stem)
 def test_the_controller_reads_the_same_nominal_airframe(path):
     """``quadlink fly --vehicle FILE`` reads [airframe] only; both sides see the same nominal values."""
-    from quadlink.model import NominalModel
+    from quadlink.model import ModelFileError, NominalModel
 
-    if not hasattr(NominalModel, "from_toml"):
-        pytest.skip("quadlink's [airframe] reader is not merged on this branch yet")
-    nominal = NominalModel.from_toml(path)
+    try:
+        nominal = NominalModel.from_toml(path)
+    except ModelFileError as exc:  # the reader of top-level keys, before [airframe]
+        if "unknown keys ['airframe'" in str(exc):
+            pytest.skip("quadlink's [airframe] reader is not merged on this branch yet")
+        raise
     params, _ = load_vehicle_file(path)
     assert {k: getattr(nominal, k) for k in AIRFRAME_KEYS} == {k: getattr(params, k) for k in AIRFRAME_KEYS}
