@@ -381,31 +381,17 @@ def integrate(y, n, step0, prm, A, u_mix, w_cmd, lump, xw, turb, noise, gusts, g
     touchdowns = 0
     for i in range(n):
         acc[:] = k
-        # k2 at t + dt/2
-        _stage(y, k, 0.5 * dt, ys)
-        onset = _lumped_advance(lump, onset, onset_half_step, ph_s, ph_c, rot_s, rot_c, delta)
-        if lag:
-            rotor_thrust_torques(ys, A, u)
-        derivative(ys, u, delta, xw, prm, w_cmd, k)
-        if held:
-            _freeze_rigid_body(k)
-        _accumulate(acc, k, 2.0)
-        # k3 at t + dt/2
-        _stage(y, k, 0.5 * dt, ys)
-        if lag:
-            rotor_thrust_torques(ys, A, u)
-        derivative(ys, u, delta, xw, prm, w_cmd, k)
-        if held:
-            _freeze_rigid_body(k)
-        _accumulate(acc, k, 2.0)
-        # k4 at t + dt
-        _stage(y, k, dt, ys)
-        onset = _lumped_advance(lump, onset, onset_half_step, ph_s, ph_c, rot_s, rot_c, delta)
-        if lag:
-            rotor_thrust_torques(ys, A, u)
-        derivative(ys, u, delta, xw, prm, w_cmd, k)
-        if held:
-            _freeze_rigid_body(k)
+        for stage in range(3):  # k2 and k3 at t + dt/2, k4 at t + dt
+            _stage(y, k, dt if stage == 2 else 0.5 * dt, ys)
+            if stage != 1:  # Δ moves on by dt/2 for k2 and k4 (k3 is at k2's time)
+                onset = _lumped_advance(lump, onset, onset_half_step, ph_s, ph_c, rot_s, rot_c, delta)
+            if lag:
+                rotor_thrust_torques(ys, A, u)
+            derivative(ys, u, delta, xw, prm, w_cmd, k)
+            if held:
+                _freeze_rigid_body(k)
+            if stage != 2:
+                _accumulate(acc, k, 2.0)
         for j in range(16):
             y[j] += dt / 6.0 * (acc[j] + k[j])
         t_next = (step0 + i + 1) * dt
