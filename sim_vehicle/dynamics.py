@@ -25,7 +25,8 @@ the rigid-body states do not move during that step (rotor lag still evolves).  A
 below the plane is a *touchdown*: the impact (vertical and horizontal speed, tilt, largest tilt in
 the air) is recorded before z and a downward ż are clamped to 0.  A touchdown the landing gear
 absorbs (vertical speed ≤ gear_max_speed and tilt ≤ gear_max_tilt) is settled level (roll and
-pitch zeroed while resting, yaw kept); after a harder one the vehicle rests where and how it hit.
+pitch zeroed while resting, yaw kept); after a harder one the vehicle rests where and how it hit,
+and no later touchdown is settled level until :meth:`Vehicle.reset` (the gear counts as broken).
 What the autopilot reads: :attr:`Vehicle.contact`, :attr:`Vehicle.touchdowns` (docs/vehicle.md,
 "Ground").
 
@@ -101,9 +102,10 @@ OUT_LEN = 30
 
 #: Ground-contact state kept between calls: touchdown count; the last touchdown's time [s],
 #: vertical speed [m/s], horizontal speed [m/s], tilt [rad], largest tilt since the last rest
-#: [rad], hard flag; the running min of cos(tilt) since the last rest.
-G_COUNT, G_T, G_VZ, G_VH, G_TILT, G_MAX_TILT, G_HARD, G_AIR_COS = range(8)
-G_LEN = 8
+#: [rad], hard flag; the running min of cos(tilt) since the last rest; gear broken (a hard
+#: touchdown happened since the reset: the vehicle is no longer settled level).
+G_COUNT, G_T, G_VZ, G_VH, G_TILT, G_MAX_TILT, G_HARD, G_AIR_COS, G_BROKEN = range(9)
+G_LEN = 9
 
 
 # ---- lumped disturbance Δ (Eq. 4.17-4.22; profile of sim_vehicle.disturbance) -------------------
@@ -251,7 +253,7 @@ def ground_settle(y, xdot, cos_tilt, gnd):
         y[Z] = 0.0
         for j in (XD, YD, ZD, PHID, THETAD, PSID):
             y[j] = 0.0
-        if gnd[G_HARD] > 0.0:  # beyond the landing gear: stays as it hit
+        if gnd[G_BROKEN] > 0.0:  # after a touchdown beyond the landing gear: stays as it hit
             gnd[G_AIR_COS] = cos_tilt
         else:  # the gear settles it level (yaw kept)
             y[PHI] = 0.0
@@ -286,6 +288,7 @@ def ground_touchdown(y, gnd, t, prm, first):
         gnd[G_TILT] = max(gnd[G_TILT], tilt)
         gnd[G_MAX_TILT] = max(gnd[G_MAX_TILT], max_tilt)
         gnd[G_HARD] = max(gnd[G_HARD], hard)
+    gnd[G_BROKEN] = max(gnd[G_BROKEN], hard)  # a broken gear does not mend (until reset)
     gnd[G_COUNT] += 1.0
     gnd[G_T] = t
     y[Z] = 0.0
@@ -442,7 +445,8 @@ class Contact:
     up at impact, acos(cos φ cos θ) [rad] in [0, π]; max_tilt: largest tilt since the vehicle last
     rested on the ground, impact included [rad]; flipped: max_tilt > π/2 (the thrust axis went
     below the horizon); hard: beyond the landing gear (vertical_speed > gear_max_speed or tilt >
-    gear_max_tilt): the vehicle stays as it hit instead of being settled level.
+    gear_max_tilt): the vehicle stays as it hit instead of being settled level, and later
+    touchdowns are not settled either until :meth:`Vehicle.reset`.
 
     Several touchdowns within one :meth:`Vehicle.step` call give one report holding the largest of
     each quantity (hard if any was); ``count`` counts them all.  The crash *decision* (thresholds,
@@ -532,7 +536,7 @@ class Vehicle:
         if v.shape != (12,) or not np.all(np.isfinite(v)):
             raise ValueError("state must be 12 finite numbers")
         self._state[:] = v
-        self._gnd[G_HARD] = 0.0  # a placed vehicle has no impact history to rest in
+        self._gnd[G_BROKEN] = 0.0  # a placed vehicle has no impact history to rest in
         self._gnd[G_AIR_COS] = 1.0
         self._run(0)
 

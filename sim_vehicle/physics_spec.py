@@ -187,11 +187,12 @@ def derivatives(
 class Ground:
     """What the ground model remembers between steps.
 
-    hard: the last touchdown was beyond the landing gear (a resting vehicle is then not levelled);
+    broken: a touchdown beyond the landing gear happened (a resting vehicle is then no longer
+    levelled, until the vehicle is reset: a broken gear does not mend);
     air_cos: the smallest cos(tilt) since the vehicle last rested (for the flip report).
     """
 
-    hard: bool = False
+    broken: bool = False
     air_cos: float = 1.0
 
 
@@ -222,14 +223,14 @@ def rests(x: np.ndarray, xdot: np.ndarray) -> bool:
 
 def settle(x: np.ndarray, xdot: np.ndarray, ground: Ground) -> tuple[np.ndarray, np.ndarray, bool, Ground]:
     """At a step start: a resting vehicle is put on the plane, stopped, and levelled by the gear
-    (yaw kept) unless its last touchdown was hard; its rigid-body state then does not move during
+    (yaw kept) unless a touchdown was hard (``ground.broken``); its rigid-body state then does not move during
     the step (ẋ[:12] = 0; the motor lag still runs).  Returns (x, ẋ, rests, ground)."""
     if not rests(x, xdot):
         return x, xdot, False, replace(ground, air_cos=min(ground.air_cos, cos_tilt(x)))
     x = x.copy()
     x[Z] = 0.0
     x[[XD, YD, ZD, PHID, THETAD, PSID]] = 0.0
-    if not ground.hard:
+    if not ground.broken:
         x[[PHI, THETA]] = 0.0
     xdot = xdot.copy()
     xdot[:12] = 0.0
@@ -248,7 +249,7 @@ def touchdown(x: np.ndarray, ground: Ground, p: VehicleParams) -> tuple[np.ndarr
     x = x.copy()
     x[Z] = 0.0
     x[ZD] = max(x[ZD], 0.0)
-    return x, report, replace(ground, hard=hard)
+    return x, report, replace(ground, broken=ground.broken or hard)
 
 
 # ---- one integration step ----------------------------------------------------------------------

@@ -446,6 +446,24 @@ def test_hard_tilted_impact_stays_where_it_hit_and_is_not_levelled():
     assert np.array_equal(v.state, before) and v.touchdowns == 1
 
 
+def test_after_a_hard_touchdown_a_gentle_one_does_not_level_the_wreck():
+    """A hop after the impact (thrust still on until the autopilot cuts it) must not turn the crash
+    into a landing: the gear is broken until reset."""
+    v = airborne(z=0.5, s5=-6.0, s6=0.4)
+    v.step(np.zeros(4), 0.2)
+    assert v.contact is not None and v.contact.hard and v.landed
+    v.step(np.array([2.0 * MG, 0, 0, 0]), 0.05)  # lifts the tilted wreck a little
+    assert not v.landed and v.state[Z] > 0.0
+    v.step(np.zeros(4), 1.0)  # and drops it again, slowly
+    c = v.contact
+    assert v.touchdowns == 2 and not c.hard and c.vertical_speed < 1.0
+    assert v.landed and v.state[6] == pytest.approx(0.4, abs=1e-9)  # still as it hit
+    v.reset()
+    v.state = np.r_[np.zeros(4), 0.1, 0.0, 0.2, np.zeros(5)]
+    v.step(np.zeros(4), 1.0)
+    assert v.landed and v.state[6] == 0.0  # after a reset the gear settles it level again
+
+
 def test_gentle_landing_is_settled_level_as_before():
     v = airborne(z=0.05, s5=-0.5, s6=0.1, s8=-0.05, s10=1.0)
     v.step(np.array([0.98 * MG, 0.0, 0.0, 0.0]), 0.5)

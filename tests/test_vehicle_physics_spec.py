@@ -177,7 +177,7 @@ def test_one_kernel_step_is_one_specification_step(data, p, x, wind):
     coef = lumped(draw)
     dt = draw(st.sampled_from([1e-4, 5e-4, 1e-3, 2e-3]))
     step0 = draw(st.integers(0, 100_000))
-    hard = draw(st.booleans())
+    broken = draw(st.booleans())
     air_cos = draw(finite(-1.0, 1.0))
     t0 = step0 * dt
     if wind is None:
@@ -189,7 +189,7 @@ def test_one_kernel_step_is_one_specification_step(data, p, x, wind):
     xw[:5] = [draw(finite(-3.0, 3.0)) for _ in range(5)]
     xw[WIND_AIR : WIND_AIR + 3] = [draw(finite(-10.0, 10.0)) for _ in range(3)]
     gnd = np.zeros(kern.G_LEN)
-    gnd[kern.G_HARD], gnd[kern.G_AIR_COS] = float(hard), air_cos
+    gnd[kern.G_BROKEN], gnd[kern.G_AIR_COS] = float(broken), air_cos
 
     # the specification: wind update at the step start when due, the step, the next step's rest
     air = xw[WIND_AIR : WIND_AIR + 3].copy()
@@ -198,7 +198,7 @@ def test_one_kernel_step_is_one_specification_step(data, p, x, wind):
         filters, air = spec.wind_update(xw[:5], turb, noise[0], gusts, t0, mean)
     v_wind = air if wind is not None else None
     x1, ground, touch, held = spec.step(
-        t0, x, u_mix, p, dt, spec.Ground(hard, air_cos), w_cmd=w_cmd, lumped=coef, wind=v_wind
+        t0, x, u_mix, p, dt, spec.Ground(broken, air_cos), w_cmd=w_cmd, lumped=coef, wind=v_wind
     )
     x_end, k_end, rests_end, ground_end = spec.settle(
         x1, spec.derivatives(t0 + dt, x1, u_mix, p, w_cmd=w_cmd, lumped=coef, wind=v_wind), ground
@@ -213,7 +213,7 @@ def test_one_kernel_step_is_one_specification_step(data, p, x, wind):
     assert bool(out[kern.OUT_HELD]) == rests_end
     assert_close(xw[:5], filters, "turbulence filter state")
     assert_close(xw[WIND_AIR : WIND_AIR + 3], air, "air velocity")
-    assert gnd[kern.G_HARD] == float(ground_end.hard)
+    assert gnd[kern.G_BROKEN] == float(ground_end.broken)
     assert gnd[kern.G_AIR_COS] == pytest.approx(ground_end.air_cos, abs=1e-12)
     assert int(gnd[kern.G_COUNT]) == (touch is not None)
     if touch is not None:
