@@ -309,6 +309,13 @@ def _lumped_advance(lump, onset, onset_half_step, ph_s, ph_c, rot_s, rot_c, delt
 
 
 @njit(cache=True, inline="always")
+def _copy(a, b):
+    """b ← a, element by element (a slice assignment here more than doubled the compile time)."""
+    for j in range(a.shape[0]):
+        b[j] = a[j]
+
+
+@njit(cache=True, inline="always")
 def _stage(y, k, h, ys):
     """RK4 stage point ys = y + h·k."""
     for j in range(16):
@@ -375,39 +382,35 @@ def integrate(y, n, step0, prm, A, u_mix, w_cmd, lump, xw, turb, noise, gusts, g
     onset_half_step = math.exp(-0.5 * dt / prm[P_BIAS_TAU])
     lumped_value(lump, onset, ph_s, delta)
     row = 0
-    if wind_on and n > 0 and step0 % every == 0:
-        row = wind_update(xw, turb, noise, row, gusts, step0 * dt, prm)
-    if lag:
-        rotor_thrust_torques(y, A, u)
-    cos_tilt = derivative(y, u, delta, xw, prm, w_cmd, k)  # k1 of the first step
-    held = ground_settle(y, k, cos_tilt, gnd)
+    held = False
     touchdowns = 0
-    for i in range(n):
-        acc[:] = k
-        for stage in range(3):  # k2 and k3 at t + dt/2, k4 at t + dt
-            _stage(y, k, dt if stage == 2 else 0.5 * dt, ys)
-            if stage != 1:  # Δ moves on by dt/2 for k2 and k4 (k3 is at k2's time)
-                onset = _lumped_advance(lump, onset, onset_half_step, ph_s, ph_c, rot_s, rot_c, delta)
+    for i in range(n + 1):  # the start of step i; the last one is the end of the call
+        if i > 0:  # end of step i − 1: combine the stages, then the ground
+            for j in range(16):
+                y[j] += dt / 6.0 * (acc[j] + k[j])
+            if y[Z] < 0.0:
+                ground_touchdown(y, gnd, (step0 + i) * dt, prm, touchdowns == 0)
+                touchdowns += 1
+        if wind_on and i < n and (step0 + i) % every == 0:  # held until the next update
+            row = wind_update(xw, turb, noise, row, gusts, (step0 + i) * dt, prm)
+        for stage in range(4 if i < n else 1):  # k1 at t, k2 and k3 at t + dt/2, k4 at t + dt
+            if stage == 0:
+                _copy(y, ys)
+            else:
+                _stage(y, k, dt if stage == 3 else 0.5 * dt, ys)
+                if stage != 2:  # Δ moves on by dt/2 for k2 and k4 (k3 is at k2's time)
+                    onset = _lumped_advance(lump, onset, onset_half_step, ph_s, ph_c, rot_s, rot_c, delta)
             if lag:
                 rotor_thrust_torques(ys, A, u)
-            derivative(ys, u, delta, xw, prm, w_cmd, k)
-            if held:
-                _freeze_rigid_body(k)
-            if stage != 2:
-                _accumulate(acc, k, 2.0)
-        for j in range(16):
-            y[j] += dt / 6.0 * (acc[j] + k[j])
-        t_next = (step0 + i + 1) * dt
-        if y[Z] < 0.0:
-            ground_touchdown(y, gnd, t_next, prm, touchdowns == 0)
-            touchdowns += 1
-        # next step start: wind update if due (the last one belongs to the next call), k1, ground
-        if wind_on and i + 1 < n and (step0 + i + 1) % every == 0:
-            row = wind_update(xw, turb, noise, row, gusts, t_next, prm)
-        if lag:
-            rotor_thrust_torques(y, A, u)
-        cos_tilt = derivative(y, u, delta, xw, prm, w_cmd, k)
-        held = ground_settle(y, k, cos_tilt, gnd)
+            cos_tilt = derivative(ys, u, delta, xw, prm, w_cmd, k)
+            if stage == 0:  # the ground decides at the step start for the whole step
+                held = ground_settle(y, k, cos_tilt, gnd)
+                _copy(k, acc)
+            else:
+                if held:
+                    _freeze_rigid_body(k)
+                if stage != 3:
+                    _accumulate(acc, k, 2.0)
     _report(y, u, delta, xw, k, held, prm, out)
 
 
@@ -657,7 +660,7 @@ def _interpreted(*kernels) -> dict[str, types.FunctionType]:
 
 _PLAIN = _interpreted(
     lumped_start, lumped_half_step, lumped_value, _lumped_advance, _second_order_step, wind_update,
-    rotor_thrust_torques, derivative, ground_settle, _acos, ground_touchdown, _stage, _accumulate,
+    rotor_thrust_torques, derivative, ground_settle, _acos, ground_touchdown, _copy, _stage, _accumulate,
     _freeze_rigid_body, _report, integrate,
 )  # fmt: skip
 
