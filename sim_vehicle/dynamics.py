@@ -309,13 +309,6 @@ def _lumped_advance(lump, onset, onset_half_step, ph_s, ph_c, rot_s, rot_c, delt
 
 
 @njit(cache=True, inline="always")
-def _copy(a, b):
-    """b ← a, element by element (a slice assignment here more than doubled the compile time)."""
-    for j in range(a.shape[0]):
-        b[j] = a[j]
-
-
-@njit(cache=True, inline="always")
 def _stage(y, k, h, ys):
     """RK4 stage point ys = y + h·k."""
     for j in range(16):
@@ -395,7 +388,8 @@ def integrate(y, n, step0, prm, A, u_mix, w_cmd, lump, xw, turb, noise, gusts, g
             row = wind_update(xw, turb, noise, row, gusts, (step0 + i) * dt, prm)
         for stage in range(4 if i < n else 1):  # k1 at t, k2 and k3 at t + dt/2, k4 at t + dt
             if stage == 0:
-                _copy(y, ys)
+                for j in range(16):  # (element copies: a slice assignment doubled the compile time)
+                    ys[j] = y[j]
             else:
                 _stage(y, k, dt if stage == 3 else 0.5 * dt, ys)
                 if stage != 2:  # Δ moves on by dt/2 for k2 and k4 (k3 is at k2's time)
@@ -405,7 +399,8 @@ def integrate(y, n, step0, prm, A, u_mix, w_cmd, lump, xw, turb, noise, gusts, g
             cos_tilt = derivative(ys, u, delta, xw, prm, w_cmd, k)
             if stage == 0:  # the ground decides at the step start for the whole step
                 held = ground_settle(y, k, cos_tilt, gnd)
-                _copy(k, acc)
+                for j in range(16):
+                    acc[j] = k[j]
             else:
                 if held:
                     _freeze_rigid_body(k)
@@ -660,7 +655,7 @@ def _interpreted(*kernels) -> dict[str, types.FunctionType]:
 
 _PLAIN = _interpreted(
     lumped_start, lumped_half_step, lumped_value, _lumped_advance, _second_order_step, wind_update,
-    rotor_thrust_torques, derivative, ground_settle, _acos, ground_touchdown, _copy, _stage, _accumulate,
+    rotor_thrust_torques, derivative, ground_settle, _acos, ground_touchdown, _stage, _accumulate,
     _freeze_rigid_body, _report, integrate,
 )  # fmt: skip
 
