@@ -1,44 +1,75 @@
-"""``quadlink compare``: the thesis's chapter 6 comparison over many scenarios and seeds.
+"""``quadlink compare``: the thesis's chapter 6 comparison, in two suites.
 
-    quadlink compare [--scenarios a,b] [--controllers smc,asmc,...] [--seeds N] [--duration S]
-                     [--preset digital|thesis] [--rate HZ] [--jobs N | --dask ADDRESS] [--mavlink]
-                     [--out DIR] [--quick] [--no-plots] [--quiet] [--list]
+    quadlink compare [--suite fronts|thesis] [--scenarios a,b] [--families f,g | --controllers c,d]
+                     [--levels 0.25,0.5,1,2,4] [--mu zero,table4.3] [--seeds N] [--duration S]
+                     [--params FILE ...] [--ci t|bootstrap] [--jobs N | --dask ADDRESS] [--mavlink]
+                     [--out DIR] [--quick] [--dry-run] [--no-plots] [--quiet] [--page FILE] [--list]
+    quadlink compare --render DIR [DIR ...] [--page FILE]
 
-Flies every controller on every scenario (``gains.scenarios``) and seed, in parallel through a
-``concurrent.futures`` executor (``gains.sweep``), then prints and writes into ``--out``:
+* ``--suite fronts`` (default, ``gains.compare_frontsuite``): every controller family swept over
+  its aggressiveness levels, both μ choices, every scenario, ≥ 10 seeds for stochastic ones; Pareto
+  fronts of tracking against effort and chattering, compared at equal cost, paired over seeds.
+* ``--suite thesis`` (``gains.compare_thesis``): Table 6.1 in the thesis's own conditions, at its
+  1e-4 s step and at 250 Hz.
 
-* ``summary.md``   settings, the exact command, scenarios (with the measured peak disturbance
-  against SMC's fixed gains), winners per scenario, score tables, the thesis's Table 6.1 ratios
-  beside ours, which of the thesis's claims hold here (``claims.md``), failed runs;
-* ``<scenario>.md`` Table 6.1's layout (IAE, ITAE, RMSE per axis and controller, mean ± sample
-  std over seeds), its ratios to SMC, the effort table (∫U², ∫|U|, chattering per input) and ratios;
-* ``summary.csv`` (aggregates) and ``runs.csv`` (every run);
-* ``figures/<scenario>_*.png`` for the main scenarios (``gains.compare_plots``).
+Every figure is on the **true** vehicle state (in-process: the vehicle's state; over MAVLink:
+``sim-vehicle --truth-log``); the measured-state RMSE is kept as a labelled secondary column.  Only
+outcome-checked flights are data; failed runs are listed and never averaged in.
 
-``--quick`` is the CI version (30 s of flight — the circle starts at 20 s — one seed, three
-scenarios); it checks that its tables are complete and finite and exits 1 if not.
+``--out DIR`` receives ``summary.json`` (header with the git commit and package versions; per
+scenario and variant the metrics, seed count, per-seed figures, failures and the 95 % CI of the
+paired difference to SMC; fronts and claims), ``summary.md`` and per-scenario Markdown tables, and
+the PNG figures.  Before flying, the plan line gives the number of runs and a time estimate from
+short calibration flights (``--dry-run`` stops there).  ``--quick`` is the CI version of a suite:
+it checks its own outputs are complete and finite and exits 1 if not.  ``--render`` re-renders the
+Markdown (and ``--page``) from committed run directories without flying.
 """
 
 from __future__ import annotations
 
 import argparse
+import datetime as _dt
+import hashlib
+import json
+import logging
 import math
+import os
 import platform
 import shlex
+import subprocess
 import sys
 import time
-from datetime import UTC, datetime
+from importlib import metadata
 from pathlib import Path
+from typing import Any
 
-from gains import compare_tables as tables
-from gains.compare_report import claims_markdown, findings_markdown
-from gains.scenarios import QUICK_SCENARIOS, SCENARIO_NAMES, SCENARIOS, get_scenarios
-from gains.sweep import ProgressBar, RunResult, RunSpec, make_executor, run_sweep
-from quadlink.control.params import PRESET_NAMES, get_preset
+from gains import compare_frontsuite as fronts
+from gains import compare_thesis as thesis
+from gains.compare_analysis import md_table, summarize
+from gains.compare_claims import CLAIMS, FAILS, HOLDS
+from gains.compare_stats import CONFIDENCE, METHODS
+from gains.compare_variants import (
+    FAMILIES,
+    FAMILY_BY_NAME,
+    LEVELS,
+    MU_CHOICES,
+    QUICK_LEVELS,
+    THESIS_CONTROLLERS,
+    THESIS_TIMINGS,
+    Variant,
+    buildable,
+    fronts_variants,
+    weights_file,
+)
+from gains.scenarios import SCENARIO_NAMES, SCENARIOS, get_scenarios
+from gains.sweep import RunResult, RunSpec, make_executor, run_one, run_sweep
 
-DEFAULT_CONTROLLERS: tuple[str, ...] = ("smc", "asmc", "abpsmc", "almsmc", "arbfsmc", "arbfsmc-online")
-QUICK_DURATION = 30.0
-DEFAULT_SEEDS = 5
+log = logging.getLogger(__name__)
+
+SUITES: tuple[str, ...] = ("fronts", "thesis")
+SCHEMA = "quadlink-compare/2"
+#: Calibration flight length [s of flight] per control rate: long enough to time the step.
+_CALIBRATION_STEPS = 2000
 
 
 class UsageError(ValueError):
@@ -72,38 +103,42 @@ def _names(text: str) -> list[str]:
     return names
 
 
+def _levels(text: str) -> tuple[float, ...]:
+    vals = tuple(sorted({_positive_float(x) for x in _names(text)}))
+    return vals
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="quadlink compare",
-        description="Compare SMC, ASMC and the NN-gain SMCs (thesis chapter 6) over scenarios and seeds.",
+        description="Compare SMC, ASMC and the NN-gain SMCs (thesis chapter 6): gain fronts or Table 6.1.",
     )
-    p.add_argument("--list", action="store_true", help="list the scenarios and controllers, then exit")
-    p.add_argument("--scenarios", type=_names, help="comma-separated scenario names (default: all)")
-    p.add_argument("--controllers", type=_names, help="comma-separated controllers (default: all six)")
+    p.add_argument("--suite", choices=SUITES, default="fronts", help="fronts (default) or thesis")
+    p.add_argument("--list", action="store_true", help="list scenarios, families and controllers, then exit")
+    p.add_argument("--scenarios", type=_names, help="fronts: comma-separated scenarios (default: all ten)")
+    p.add_argument("--families", type=_names, help="fronts: controller families (default: all buildable)")
+    p.add_argument("--controllers", type=_names, help="thesis: controllers (default: all five)")
     p.add_argument(
-        "--seeds", type=_positive_int, help=f"seeds per stochastic scenario (default {DEFAULT_SEEDS})"
+        "--levels", type=_levels, help=f"fronts: knob levels (default {','.join(map(str, LEVELS))})"
     )
+    p.add_argument("--mu", type=_names, help="fronts: μ choices (default zero,table4.3)")
+    p.add_argument("--seeds", type=_positive_int, help="seeds per stochastic scenario (default 10)")
     p.add_argument(
         "--duration", type=_positive_float, help="flight time [s] (default: the trajectory's 100 s)"
     )
-    p.add_argument("--preset", choices=PRESET_NAMES, default="digital", help="controller parameter set")
     p.add_argument(
-        "--rate",
-        type=_positive_float,
-        default=250.0,
-        help="control rate [Hz] (default 250; thesis preset: 10000)",
+        "--params", action="append", metavar="FILE", default=[], help="a controller parameter file: a variant"
     )
+    p.add_argument("--ci", choices=METHODS, default="t", help="interval method: t (default) or bootstrap")
     p.add_argument("--jobs", type=_positive_int, default=2, help="worker processes (default 2)")
     p.add_argument("--dask", metavar="ADDRESS", help="run on an existing Dask cluster (scheduler address)")
     p.add_argument("--mavlink", action="store_true", help="fly over MAVLink (a sim-vehicle process per run)")
-    p.add_argument(
-        "--out", default="compare_out", metavar="DIR", help="output directory (default compare_out)"
-    )
-    p.add_argument(
-        "--quick", action="store_true", help=f"short CI run: {QUICK_DURATION:g} s, 1 seed, 3 scenarios"
-    )
+    p.add_argument("--out", metavar="DIR", help="output directory (default compare_<suite>)")
+    p.add_argument("--quick", action="store_true", help="short CI run that checks its own outputs")
+    p.add_argument("--dry-run", action="store_true", help="print the plan and the time estimate, fly nothing")
     p.add_argument("--no-plots", action="store_true", help="write no figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no tables on stdout")
+    p.add_argument("--render", nargs="+", metavar="DIR", help="re-render from DIR/summary.json, fly nothing")
     p.add_argument(
         "--page",
         metavar="FILE",
@@ -113,205 +148,415 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def available_controllers(names: list[str], preset: str) -> tuple[list[str], dict[str, str]]:
-    """(names that can be built, {name: why not}) — the network ones need shipped weights."""
-    from quadlink.control import make_controller
-
-    ok, missing = [], {}
-    for n in names:
-        try:
-            make_controller(n, preset=preset)
-            ok.append(n)
-        except ValueError as exc:  # unknown name, or WeightsError (a ValueError) for missing weights
-            missing[n] = str(exc).splitlines()[0]
-    return ok, missing
-
-
-def _check_rate(rate: float) -> None:
-    n = 1.0 / rate / 1e-4
-    if abs(n - round(n)) > 1e-6 or round(n) < 1:
-        raise UsageError(
-            f"--rate {rate:g} Hz: the control period must be a whole multiple of the 1e-4 s physics step"
-        )
-
-
-def plan(args: argparse.Namespace) -> tuple[list[RunSpec], dict[str, str], list[str], list[str]]:
-    """The run list, controllers not available (with reasons), scenarios and controllers flown."""
-    scen_names = args.scenarios or (list(QUICK_SCENARIOS) if args.quick else list(SCENARIO_NAMES))
-    try:
-        scenarios = get_scenarios(scen_names)
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
-    requested = args.controllers or list(DEFAULT_CONTROLLERS)
-    ctrls, missing = available_controllers(requested, args.preset)
-    if args.controllers and missing:  # asked for by name: every one must fly
-        raise UsageError("; ".join(f"{n}: {why}" for n, why in missing.items()))
-    if not ctrls:
-        raise UsageError("no controller can be built")
-    seeds = args.seeds or (1 if args.quick else DEFAULT_SEEDS)
-    duration = args.duration or (QUICK_DURATION if args.quick else 100.0)
-    _check_rate(args.rate)
-    specs = [
-        RunSpec(
-            sc.name,
-            c,
-            seed,
-            duration,
-            args.preset,
-            args.rate,
-            args.mavlink,
-            traces=sc.main and seed == 0 and not args.no_plots,
-        )
-        for sc in scenarios
-        for seed in sc.seeds(seeds)
-        for c in ctrls
-    ]
-    return specs, missing, [s.name for s in scenarios], ctrls
+# ----------------------------------------------------------------------------------- planning
 
 
 def _list() -> str:
-    lines = ["scenarios:"]
+    lines = ["scenarios (fronts suite):"]
     for s in SCENARIOS.values():
         tag = "seeded" if s.stochastic else "deterministic"
         lines.append(f"  {s.name:<14} {s.title} [{tag}{', figures' if s.main else ''}]")
-    lines.append("controllers: " + ", ".join(DEFAULT_CONTROLLERS))
-    lines.append(f"quick: {', '.join(QUICK_SCENARIOS)}; {QUICK_DURATION:g} s, 1 seed")
+    lines.append("families (fronts suite): knob, levels " + ", ".join(f"{x:g}" for x in LEVELS))
+    for f in FAMILIES:
+        lines.append(f"  {f.name:<15} {f.knob:<13} {f.what}")
+    lines.append(
+        f"thesis suite: {', '.join(THESIS_CONTROLLERS)} at "
+        + "; ".join(f"{rate:g} Hz (ω_n {wn:g})" for _, rate, wn in THESIS_TIMINGS)
+    )
     return "\n".join(lines)
 
 
-def scenario_markdown(name: str, cells: dict[str, tables.Cell], n_seeds: int) -> str:
-    sc = SCENARIOS[name]
-    seeds = (
-        f"{n_seeds} seeds (mean ± sample standard deviation)" if sc.stochastic and n_seeds > 1 else "one run"
-    )
-    parts = [
-        f"## Scenario `{name}`",
-        f"{sc.title}. {seeds}.",
-        "### Tracking (Table 6.1 layout)",
-        tables.tracking_table(cells),
-        "### Tracking, ratio to SMC (< 1: lower error than SMC)",
-        tables.tracking_ratio_table(cells),
-        "### Control effort (U1 about hover thrust m·g)",
-        tables.effort_table(cells),
-        "### Control effort, ratio to SMC",
-        tables.effort_table(cells, ratios=True),
-    ]
-    return "\n\n".join(parts) + "\n"
+def _read_params(paths: list[str]) -> list[tuple[str, str]]:
+    """(name, TOML text) of each ``--params`` file; a missing or unreadable file → UsageError."""
+    out = []
+    for p in paths:
+        try:
+            text = Path(p).read_text()
+        except OSError as exc:
+            raise UsageError(f"--params {p}: {exc.strerror or exc}") from None
+        out.append((Path(p).stem, text))
+    return out
 
 
-def _disturbance_table(results: list[RunResult], preset: str) -> str:
-    """Scenario | max |Δ_i| / k_SMC,i per channel (worst seed), from the recorded disturbance."""
-    k = get_preset(preset).k_smc
-    chans = ("x", "y", "z", "φ", "θ", "ψ")
-    worst: dict[str, list[float]] = {}
-    for r in results:
-        if all(math.isfinite(v) for v in r.dist_peak):
-            w = worst.setdefault(r.spec.scenario, [0.0] * 6)
-            for i, v in enumerate(r.dist_peak):
-                w[i] = max(w[i], v / k[i])
-    if not worst:
-        return "(not measured: the vehicle's disturbance is only visible in-process)"
-    rows = [[sc] + [tables.fmt(v) for v in w] for sc, w in worst.items()]
-    head = ["Scenario", *(f"{c}" for c in chans)]
-    note = (
-        f"Peak |Δ_i| of the vehicle's disturbance accelerations (lumped + wind drag) divided by SMC's fixed "
-        f"gain k_i of the `{preset}` preset ({', '.join(f'{c} {v:g}' for c, v in zip(chans, k, strict=True))}"
-        "); "
-        "> 1: the disturbance exceeds the bound SMC's fixed gain is designed for."
-    )
-    return note + "\n\n" + tables._md(head, rows)
+def plan(args: argparse.Namespace) -> tuple[list[RunSpec], dict[str, Any]]:
+    """The run list and the settings (what is flown, what could not be built and why)."""
+    params = _read_params(args.params)
+    if args.suite == "thesis":
+        return _plan_thesis(args, params)
+    return _plan_fronts(args, params)
 
 
-def _weights_line() -> str:
-    """Which network weights were flown (file and the first 12 hex digits of its SHA-256)."""
-    import hashlib
-
-    from quadlink.control.networks import METHODS, default_weights_dir
-
-    d = default_weights_dir()
-    parts = []
-    for m in METHODS:
-        f = d / f"{m}.npz"
-        if f.is_file():
-            parts.append(f"`{m}.npz` {hashlib.sha256(f.read_bytes()).hexdigest()[:12]}")
-    try:
-        where = d.resolve().relative_to(Path.cwd().resolve())
-    except ValueError:
-        where = d
-    return "Network weights (SHA-256): " + (", ".join(parts) if parts else "none found") + f" in `{where}`."
-
-
-def summary_markdown(
-    args: argparse.Namespace,
-    command: str,
-    results: list[RunResult],
-    agg: dict[str, dict[str, tables.Cell]],
-    missing: dict[str, str],
-    figures: list[Path],
-    wall: float,
-) -> str:
-    spec0 = results[0].spec
-    seeds = max((r.spec.seed for r in results), default=0) + 1
-    mode = (
-        "over MAVLink (sim-vehicle --lockstep per run)" if spec0.mavlink else "in-process (gains.inprocess)"
-    )
-    lines = [
-        f"<!-- generated by `{command}`; do not edit by hand -->",
-        "# quadlink compare — results",
-        f"Command: `{command}`",
-        f"Generated {datetime.now(UTC):%Y-%m-%d %H:%M} UTC on {platform.machine()} "
-        f"({platform.system()}, Python {platform.python_version()}), {len(results)} runs in "
-        f"{wall:.0f} s wall.",
-        f'Thesis trajectory (`quadlink.reference` "thesis"), {spec0.duration:g} s; `{spec0.preset}` preset; '
-        f"control at {spec0.rate:g} Hz; physics RK4 at 1e-4 s; flown {mode}; controller model = Table 4.1. "
-        f"Stochastic scenarios over seeds 0..{seeds - 1}, deterministic ones once. Spread = sample standard "
-        "deviation over seeds (min and max in summary.csv).",
-    ]
-    lines.append(_weights_line())
-    if missing:
-        lines.append(
-            "Not run (could not be built): "
-            + "; ".join(f"{tables.LABELS.get(c, c)} — {why}" for c, why in missing.items())
+def _plan_thesis(
+    args: argparse.Namespace, params: list[tuple[str, str]]
+) -> tuple[list[RunSpec], dict[str, Any]]:
+    if args.scenarios or args.families or args.levels or args.mu:
+        raise UsageError("--scenarios, --families, --levels and --mu belong to --suite fronts")
+    ctrls = tuple(args.controllers or THESIS_CONTROLLERS)
+    bad = [c for c in ctrls if c not in THESIS_CONTROLLERS]
+    if bad:
+        raise UsageError(
+            f"--controllers: {', '.join(bad)} not in the thesis suite ({', '.join(THESIS_CONTROLLERS)})"
         )
-    lines += [
-        "## Scenarios",
-        tables._md(
-            ["Scenario", "What the vehicle does", "runs per controller"],
-            [[s, SCENARIOS[s].title, str(len(next(iter(c.values())).runs))] for s, c in agg.items()],
-        ),
-        "### Disturbance against SMC's fixed gain bound",
-        _disturbance_table(results, spec0.preset),
-        "## Winners per scenario",
-        "Lowest score among controllers with no failed run; score = geometric mean over the four axes "
-        "(tracking: "
-        "IAE) or the four inputs (effort: ∫U² dt; chattering: Σ|ΔU|) of the ratio to SMC (SMC = 1).",
-        tables.winners_table(agg),
-        "### Tracking score (geometric mean of IAE/SMC over x, y, z, yaw)",
-        tables.scores_table(agg, "tracking"),
-        "### Effort score (geometric mean of ∫U²/SMC over U1..U4)",
-        tables.scores_table(agg, "effort"),
-        "### Chattering score (geometric mean of Σ|ΔU|/SMC over U1..U4)",
-        tables.scores_table(agg, "chattering"),
+    seeds = args.seeds or (thesis.QUICK_SEEDS if args.quick else thesis.DEFAULT_SEEDS)
+    duration = args.duration or (thesis.QUICK_DURATION if args.quick else 100.0)
+    specs = thesis.plan(seeds, duration, ctrls, traces=not args.no_plots)
+    if params:
+        name, text = params[-1]
+        specs = [_with_params(s, name, text) for s in specs]
+    missing = _missing(specs)
+    specs = [s for s in specs if s.variant.controller not in missing]
+    settings = {
+        "suite": "thesis",
+        "controllers": list(ctrls),
+        "seeds": seeds,
+        "duration": duration,
+        "timings": [{"tag": t, "rate": r, "cmd_filter_wn": w} for t, r, w in THESIS_TIMINGS],
+        "missing": missing,
+        "params": [n for n, _ in params[-1:]],
+    }
+    return specs, settings
+
+
+def _with_params(spec: RunSpec, name: str, text: str) -> RunSpec:
+    import dataclasses
+
+    v = dataclasses.replace(spec.variant, params_text=text, params_name=name)
+    return dataclasses.replace(spec, variant=v)
+
+
+def _missing(specs: list[RunSpec]) -> dict[str, str]:
+    """{controller: why it cannot be built} over the distinct variants of ``specs``."""
+    seen: dict[tuple[str, float], Variant] = {}
+    for s in specs:
+        seen.setdefault((s.variant.controller + "|" + s.variant.weights, s.rate), s.variant)
+    missing: dict[str, str] = {}
+    for (_, rate), v in seen.items():
+        _, why = buildable([v], rate)
+        missing.update(why)
+    return missing
+
+
+def _plan_fronts(
+    args: argparse.Namespace, params: list[tuple[str, str]]
+) -> tuple[list[RunSpec], dict[str, Any]]:
+    if args.controllers:
+        raise UsageError("--controllers belongs to --suite thesis; the fronts suite takes --families")
+    names = args.scenarios or (list(fronts.QUICK_SCENARIOS) if args.quick else list(SCENARIO_NAMES))
+    try:
+        get_scenarios(names)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    fams = args.families or [f.name for f in FAMILIES]
+    bad = [f for f in fams if f not in FAMILY_BY_NAME]
+    if bad:
+        raise UsageError(
+            f"unknown famil{'y' if len(bad) == 1 else 'ies'} {', '.join(bad)}; valid: "
+            + ", ".join(FAMILY_BY_NAME)
+        )
+    mus = tuple(args.mu or (MU_CHOICES[:1] if args.quick else MU_CHOICES))
+    bad = [m for m in mus if m not in MU_CHOICES]
+    if bad:
+        raise UsageError(f"--mu: unknown {', '.join(bad)}; valid: {', '.join(MU_CHOICES)}")
+    if "smc" not in fams:
+        fams = ["smc", *fams]  # the reference of every paired comparison
+    levels = args.levels or (QUICK_LEVELS if args.quick else LEVELS)
+    rate = 250.0
+    variants = fronts_variants(fams, levels, mus)
+    missing: dict[str, str] = {}
+    for f in dict.fromkeys(v.family for v in variants):
+        v0 = next(v for v in variants if v.family == f)
+        _, why = buildable([v0], rate)
+        missing.update(why)
+    if args.families and missing:  # asked for by name: every one must fly
+        raise UsageError("; ".join(f"{n}: {why}" for n, why in missing.items()))
+    variants = [v for v in variants if v.controller not in missing]
+    for name, text in params:
+        for f in ("smc", "asmc"):
+            fam = FAMILY_BY_NAME[f]
+            variants.append(Variant(f, fam.controller, mu=mus[0], params_text=text, params_name=name))
+    seeds = args.seeds or (fronts.QUICK_SEEDS if args.quick else fronts.DEFAULT_SEEDS)
+    duration = args.duration or (fronts.QUICK_DURATION if args.quick else 100.0)
+    specs = fronts.plan(names, variants, seeds, duration, rate, args.mavlink, traces=not args.no_plots)
+    settings = {
+        "suite": "fronts",
+        "scenarios": names,
+        "families": list(dict.fromkeys(v.family for v in variants)),
+        "levels": list(levels),
+        "mu": list(mus),
+        "seeds": seeds,
+        "duration": duration,
+        "rate": rate,
+        "missing": missing,
+        "params": [n for n, _ in params],
+    }
+    return specs, settings
+
+
+# ----------------------------------------------------------------------------------- budget
+
+
+def calibrate(specs: list[RunSpec]) -> dict[tuple[str, float], float]:
+    """Wall seconds per control step of each distinct (controller, rate) of ``specs``, from one short
+    in-process flight each in this process (after a warm-up flight that pays the JIT and imports)."""
+    import dataclasses
+
+    out: dict[tuple[str, float], float] = {}
+    distinct: dict[tuple[str, float], RunSpec] = {}
+    for s in specs:
+        distinct.setdefault((s.variant.controller, s.rate), s)
+    warm = next(iter(distinct.values()), None)
+    if warm is not None:
+        run_one(dataclasses.replace(warm, duration=20.0 / warm.rate, traces=False, mavlink=False))
+    for key, s in distinct.items():
+        n = _CALIBRATION_STEPS
+        probe = dataclasses.replace(s, duration=n / s.rate, traces=False, mavlink=False)
+        t0 = time.perf_counter()
+        run_one(probe)
+        out[key] = (time.perf_counter() - t0) / n
+    return out
+
+
+def estimate(
+    specs: list[RunSpec], per_step: dict[tuple[str, float], float], workers: int
+) -> dict[str, float]:
+    """Core seconds of the plan (Σ steps × measured seconds per step) and wall seconds on ``workers``."""
+    core = sum(s.duration * s.rate * per_step.get((s.variant.controller, s.rate), math.nan) for s in specs)
+    if any(s.mavlink for s in specs):
+        core *= 1.0  # MAVLink runs: the in-process estimate is a lower bound (see the plan line)
+    return {"core_s": core, "wall_s": core / max(1, workers), "workers": workers}
+
+
+def _hms(s: float) -> str:
+    if not math.isfinite(s):
+        return "?"
+    s = int(round(s))
+    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
+
+
+def plan_line(
+    specs: list[RunSpec], settings: dict[str, Any], est: dict[str, float] | None, where: str
+) -> str:
+    n_sc = len({s.scenario for s in specs})
+    n_var = len({s.variant.id for s in specs})
+    steps = sum(s.duration * s.rate for s in specs)
+    line = (
+        f"plan: suite {settings['suite']}, {len(specs)} runs ({n_sc} scenarios × {n_var} variants × seeds), "
+        f"{steps / 1e6:.1f} M control steps, on {where}"
+    )
+    if est is not None:
+        line += (
+            f"; estimate {_hms(est['core_s'])} core time ≈ {_hms(est['wall_s'])} wall on "
+            f"{est['workers']} workers (from calibration flights measured now, load average "
+            f"{os.getloadavg()[0]:.1f})"
+        )
+    return line
+
+
+# ----------------------------------------------------------------------------------- header
+
+
+def _git(*args: str) -> str | None:
+    try:
+        out = subprocess.run(
+            ["git", *args],
+            cwd=Path(__file__).resolve().parent,
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip()
+
+
+def versions() -> dict[str, str | None]:
+    """Python and the versions of the packages the results depend on (None: not installed)."""
+    out: dict[str, str | None] = {"python": platform.python_version()}
+    for pkg in ("quadlink", "numpy", "numba", "pymavlink", "torch", "matplotlib", "scipy"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = None
+    return out
+
+
+def provenance() -> dict[str, Any]:
+    """git commit (and whether the tree had changes), package versions, machine, date."""
+    status = _git("status", "--porcelain", "--untracked-files=no")
+    return {
+        "git": {"commit": _git("rev-parse", "HEAD"), "dirty": bool(status) if status is not None else None},
+        "versions": versions(),
+        "machine": {"machine": platform.machine(), "system": platform.system(), "cores": os.cpu_count()},
+        "date_utc": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M"),
+    }
+
+
+def weights_used(specs: list[RunSpec]) -> dict[str, str]:
+    """{weight set/method: first 12 hex digits of the file's SHA-256} of the networks flown."""
+    from quadlink.control.networks import CONTROLLERS
+
+    out = {}
+    for v in {s.variant for s in specs}:
+        method = CONTROLLERS.get(v.controller)
+        if method is None:
+            continue
+        f = weights_file(v.weights, method)
+        if f is not None:
+            out[f"{v.weights}/{method}.npz"] = hashlib.sha256(f.read_bytes()).hexdigest()[:12]
+    return dict(sorted(out.items()))
+
+
+def json_safe(obj: Any) -> Any:
+    """The summary with every non-finite float as null (JSON has no NaN) and tuples as lists."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    if hasattr(obj, "item") and callable(obj.item):  # numpy scalars
+        return json_safe(obj.item())
+    return obj
+
+
+def build_summary(
+    results: list[RunResult],
+    settings: dict[str, Any],
+    command: str,
+    wall: float,
+    ci: str,
+    specs: list[RunSpec],
+) -> dict[str, Any]:
+    suite = thesis if settings["suite"] == "thesis" else fronts
+    header = {
+        "schema": SCHEMA,
+        "suite": settings["suite"],
+        "command": command,
+        **provenance(),
+        "settings": settings,
+        "weights_sha256": weights_used(specs),
+        "scoring": "true vehicle state (in-process: the vehicle's state; MAVLink: the vehicle's truth log); "
+        "measured-state metrics secondary",
+        "statistics": {
+            "method": "t-interval of the mean paired difference of log figures over seeds"
+            if ci == "t"
+            else "seeded percentile bootstrap (10,000 resamples) of the mean paired log difference",
+            "confidence": CONFIDENCE,
+            "tie_rule": "a difference whose interval contains 0 is a tie; deterministic scenarios: exact, "
+            "a tie below 1 %",
+        },
+        "runs": len(results),
+        "failed": sum(not r.ok for r in results),
+        "wall_s": wall,
+    }
+    vs_keys = None if settings["suite"] == "fronts" else _thesis_vs_keys()
+    scen = summarize(results, suite.reference, ci, **({"vs_keys": vs_keys} if vs_keys else {}))
+    summary: dict[str, Any] = {"header": header, "scenarios": scen}
+    summary["failures"] = [
+        {
+            "scenario": r.spec.scenario,
+            "variant": r.spec.variant.id,
+            "seed": r.spec.seed,
+            "reason": r.reason,
+            "outcome": r.outcome,
+            "t": r.fail_time,
+        }
+        for r in results
+        if not r.ok
     ]
-    for sc in ("lumped", "nominal"):
-        if sc in agg:
-            lines += [
-                f"## Beside the thesis: Table 6.1 ratios to SMC and ours (`{sc}`)",
-                "The thesis's numbers are source data (`gains.compare_tables.THESIS_TABLE_6_1`); only "
-                "ratios to SMC "
-                "are comparable, the absolute values depend on the trajectory details and the simulator.",
-                tables.tracking_ratio_table(agg[sc], thesis=True),
-            ]
-    lines += ["## Key findings", findings_markdown(agg, results)]
-    lines += ["## The thesis's claims, checked here", claims_markdown(agg)]
-    lines += ["## Failed runs", tables.failures_table(results)]
-    lines += [
-        "## Files",
-        ", ".join(f"[{s}.md]({s}.md)" for s in agg) + ", [summary.csv](summary.csv), [runs.csv](runs.csv)",
+    summary = json_safe(summary)
+    suite.analyse(summary)
+    return json_safe(summary)
+
+
+def _thesis_vs_keys() -> tuple[str, ...]:
+    from gains.compare_analysis import PER_SEED_KEYS
+
+    return tuple(k for k in PER_SEED_KEYS if "_measured" not in k)
+
+
+# ----------------------------------------------------------------------------------- render
+
+
+def header_text(summary: dict[str, Any]) -> str:
+    h = summary["header"]
+    git = h["git"]
+    v = h["versions"]
+    commit = (git["commit"] or "unknown")[:12] + (" (with uncommitted changes)" if git.get("dirty") else "")
+    pkgs = ", ".join(f"{k} {val}" for k, val in v.items() if val)
+    weights = ", ".join(f"`{k}` {sha}" for k, sha in h.get("weights_sha256", {}).items()) or "none"
+    return "\n\n".join(
+        [
+            f"Command: `{h['command']}`",
+            f"Generated {h['date_utc']} UTC at commit `{commit}` on {h['machine']['machine']} "
+            f"({h['machine']['system']}, {h['machine']['cores']} cores); {h['runs']} runs "
+            f"({h['failed']} failed) in {h['wall_s']:.0f} s wall. Versions: {pkgs}.",
+            f"Scoring: {h['scoring']}. Statistics: {h['statistics']['method']}, "
+            f"{round(100 * h['statistics']['confidence'])} %; {h['statistics']['tie_rule']}.",
+            f"Network weights flown (SHA-256): {weights}.",
+        ]
+    )
+
+
+def render_blocks(summary: dict[str, Any]) -> dict[str, str]:
+    """Every Markdown block of one suite's summary (the names of ``docs/results.md``'s markers)."""
+    suite = summary["header"]["suite"]
+    blocks = {f"{suite}-command": header_text(summary)}
+    blocks.update(thesis.render(summary) if suite == "thesis" else fronts.render(summary))
+    blocks[f"{suite}-failures"] = _failures(summary)
+    return blocks
+
+
+def _failures(summary: dict[str, Any]) -> str:
+    rows = [
+        [f["scenario"], f["variant"], str(f["seed"]), f["reason"], "—" if f["t"] is None else f"{f['t']:.3g}"]
+        for f in summary.get("failures", [])
     ]
-    if figures:
-        lines.append("Figures: " + ", ".join(f"[{f.name}](figures/{f.name})" for f in figures))
-    return "\n\n".join(lines) + "\n"
+    return md_table(["Scenario", "Variant", "seed", "reason", "at t [s]"], rows) if rows else "No run failed."
+
+
+def both_claims(th: dict[str, Any], fr: dict[str, Any]) -> str:
+    """Which thesis claims hold in the thesis's conditions, which in the fair comparison (fronts),
+    which in neither — from the two suites' summaries."""
+    t_by = {c["key"]: c for c in th.get("claims", [])}
+    f_by = {c["key"]: c for c in fr.get("claims", [])}
+    rows = []
+    for cl in CLAIMS:
+        t, f = t_by.get(cl.key), f_by.get(cl.key)
+        t_v = [t["timings"][tag]["verdict"] for tag, _, _ in THESIS_TIMINGS] if t else []
+        in_thesis = bool(t_v) and any(v == HOLDS for v in t_v)
+        f_views = f["views"] if f else {}
+        f_yes = {view: [s for s, v in per.items() if v["verdict"] == HOLDS] for view, per in f_views.items()}
+        f_no = {view: [s for s, v in per.items() if v["verdict"] == FAILS] for view, per in f_views.items()}
+        n_sc = max((len(per) for per in f_views.values()), default=0)
+        fair_any = any(f_yes.values())
+        where = (
+            "both"
+            if in_thesis and fair_any
+            else "thesis conditions only"
+            if in_thesis
+            else ("fair comparison only" if fair_any else "neither")
+        )
+        fair = "; ".join(
+            f"{view}: {len(f_yes[view])}/{n_sc} scenarios"
+            + (f" (fails in {len(f_no[view])})" if f_no[view] else "")
+            for view in f_views
+        )
+        th_text = (
+            ", ".join(f"{tag}: {v}" for (tag, _, _), v in zip(THESIS_TIMINGS, t_v, strict=True)) or "not run"
+        )
+        rows.append([cl.text, cl.thesis_support(), th_text, fair or "not run", where])
+    return md_table(
+        [
+            "Thesis claim",
+            "Table 6.1 supports it",
+            "thesis conditions",
+            "fair comparison (fronts)",
+            "holds in",
+        ],
+        rows,
+    )
 
 
 def update_page(path: Path, blocks: dict[str, str]) -> list[str]:
@@ -331,41 +576,117 @@ def update_page(path: Path, blocks: dict[str, str]) -> list[str]:
     return missing
 
 
-def page_blocks(
-    agg: dict[str, dict[str, tables.Cell]], summary_head: str, results: list[RunResult] | None = None
-) -> dict[str, str]:
-    """The generated parts of docs/results.md: command and settings, key findings, winners, thesis
-    beside ours, claims."""
-    blocks = {
-        "command": summary_head,
-        "findings": findings_markdown(agg, results or []),
-        "winners": tables.winners_table(agg),
-        "claims": claims_markdown(agg),
-    }
-    for sc in ("lumped", "nominal"):
-        if sc in agg:
-            blocks[f"thesis-{sc}"] = tables.tracking_ratio_table(agg[sc], thesis=True)
-    return blocks
+def write_outputs(
+    summary: dict[str, Any], out: Path, results: list[RunResult] | None, plots: bool
+) -> list[Path]:
+    """summary.json, summary.md (every block), per-scenario tables (fronts), figures."""
+    out.mkdir(parents=True, exist_ok=True)
+    files = [out / "summary.json"]
+    (out / "summary.json").write_text(json.dumps(summary, indent=1, ensure_ascii=False) + "\n")
+    blocks = render_blocks(summary)
+    cmd = summary["header"]["command"]
+    head = f"<!-- generated by `{cmd}`; do not edit by hand -->\n\n"
+    title = (
+        "Table 6.1 in the thesis's conditions" if summary["header"]["suite"] == "thesis" else "Gain fronts"
+    )
+    body = "\n\n".join(f"## {name}\n\n{text}" for name, text in blocks.items())
+    (out / "summary.md").write_text(head + f"# quadlink compare — {title}\n\n" + body + "\n")
+    files.append(out / "summary.md")
+    if summary["header"]["suite"] == "fronts":
+        for name, sc in summary["scenarios"].items():
+            p = out / f"{name}.md"
+            p.write_text(
+                head + f"# Scenario `{name}`\n\n{sc['title']}.\n\n" + fronts.scenario_table(sc) + "\n"
+            )
+            files.append(p)
+    if plots:
+        figs = out / "figures"
+        if summary["header"]["suite"] == "fronts":
+            files += fronts.plot_fronts(summary, figs)
+        if results is not None:
+            from gains.compare_plots import plot_scenario
+
+            for name in summary["scenarios"]:
+                files += plot_scenario(name, [r for r in results if r.spec.scenario == name], figs)
+    return files
 
 
-def quick_check(agg: dict[str, dict[str, tables.Cell]], scenarios: list[str], ctrls: list[str]) -> list[str]:
-    """Problems that make the table incomplete or non-finite (empty list: all good)."""
+# ----------------------------------------------------------------------------------- checks
+
+
+def quick_check(summary: dict[str, Any], specs: list[RunSpec], files: list[Path]) -> list[str]:
+    """Problems that make a suite's outputs incomplete or non-finite (empty: all good)."""
     problems = []
-    for sc in scenarios:
-        for c in ctrls:
-            cell = agg.get(sc, {}).get(c)
-            if cell is None:
-                problems.append(f"{sc}/{c}: no run")
-                continue
-            if not cell.complete:
-                reasons = "; ".join(r.reason for r in cell.runs if not r.ok)
-                problems.append(f"{sc}/{c}: failed ({reasons})")
-                continue
-            vals = [s.mean for a in cell.axes.values() for s in a.values()]
-            vals += [s.mean for u in cell.inputs.values() for s in u.values()]
-            if not all(math.isfinite(v) for v in vals):
-                problems.append(f"{sc}/{c}: non-finite metric")
+    planned = {(s.scenario, s.variant.id) for s in specs}
+    for sc, vid in sorted(planned):
+        e = summary["scenarios"].get(sc, {}).get("variants", {}).get(vid)
+        if e is None:
+            problems.append(f"{sc}/{vid}: no run")
+            continue
+        if e["n_ok"] < e["n_runs"]:
+            problems.append(f"{sc}/{vid}: {e['n_runs'] - e['n_ok']} failed ({e['failures'][0]['reason']})")
+            continue
+        vals = [s["mean"] for a in e["truth"].values() for s in a.values()]
+        vals += [s["mean"] for u in e["inputs"].values() for s in u.values()]
+        vals += [e["scores"][k]["mean"] for k in ("effort", "chattering")]
+        if any(v is None for v in vals):
+            problems.append(f"{sc}/{vid}: non-finite metric")
+        if e.get("source") != "truth" and not any(s.mavlink for s in specs):
+            problems.append(f"{sc}/{vid}: not scored on the true state")
+    if summary["header"]["suite"] == "fronts" and "noise" in summary["scenarios"]:
+        from sim_vehicle.sensors import NOISE_STD
+
+        sigma = {"x": NOISE_STD[0], "y": NOISE_STD[2], "z": NOISE_STD[4]}
+        for vid, e in summary["scenarios"]["noise"]["variants"].items():
+            for a, s in sigma.items():
+                rmse = e["truth"][a]["RMSE"]["mean"]
+                if rmse is not None and not rmse < 0.5 * s:
+                    problems.append(f"noise/{vid}: true-state RMSE {a} {rmse:.3g} not clearly below σ {s:g}")
+    if not summary.get("claims"):
+        problems.append("no claims decided")
+    for f in files:
+        if not f.is_file() or f.stat().st_size == 0:
+            problems.append(f"{f.name}: not written")
     return problems
+
+
+# ----------------------------------------------------------------------------------- main
+
+
+def _render(args: argparse.Namespace) -> int:
+    summaries = []
+    for d in args.render:
+        p = Path(d) / "summary.json"
+        try:
+            summaries.append((Path(d), json.loads(p.read_text())))
+        except (OSError, ValueError) as exc:
+            print(f"quadlink compare: error: cannot read {p}: {exc}", file=sys.stderr)
+            return 2
+    blocks: dict[str, str] = {}
+    for d, s in summaries:
+        if s.get("header", {}).get("schema") != SCHEMA:
+            print(f"quadlink compare: error: {d}/summary.json is not a {SCHEMA} summary", file=sys.stderr)
+            return 2
+        write_outputs(s, d, None, plots=not args.no_plots and s["header"]["suite"] == "fronts")
+        blocks.update(render_blocks(s))
+    by_suite = {s["header"]["suite"]: s for _, s in summaries}
+    if set(SUITES) <= set(by_suite):
+        blocks["claims-both"] = both_claims(by_suite["thesis"], by_suite["fronts"])
+    return _update_page(args, blocks)
+
+
+def _update_page(args: argparse.Namespace, blocks: dict[str, str]) -> int:
+    if not args.page:
+        return 0
+    page = Path(args.page)
+    try:
+        missing = update_page(page, blocks)
+    except OSError as exc:
+        print(f"quadlink compare: error: cannot update {page}: {exc.strerror or exc}", file=sys.stderr)
+        return 1
+    for name in missing:
+        print(f"quadlink compare: note: {page} has no generated:{name} block", file=sys.stderr)
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -374,39 +695,49 @@ def main(argv: list[str] | None = None) -> int:
     if args.list:
         print(_list())
         return 0
+    if args.render:
+        return _render(args)
     try:
-        specs, missing, scen_names, ctrls = plan(args)
+        specs, settings = plan(args)
     except UsageError as exc:
         print(f"quadlink compare: error: {exc}", file=sys.stderr)
         return 2
-    for c, why in missing.items():
-        print(f"quadlink compare: note: {c} not run ({why})", file=sys.stderr)
-    if args.quick and missing:  # the CI check must see every controller, not quietly fewer
+    for c, why in settings["missing"].items():
+        print(f"quadlink compare: note: {c} not flown ({why})", file=sys.stderr)
+    if args.quick and settings["missing"]:  # the CI check must see every controller, not quietly fewer
         print(
-            f"quadlink compare: error: --quick needs all controllers; missing {sorted(missing)}",
+            f"quadlink compare: error: --quick needs every controller; missing {sorted(settings['missing'])}",
             file=sys.stderr,
         )
         return 1
-    out = Path(args.out)
-    try:  # before any run: an unusable --out must not cost a whole sweep
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / ".write-test"
-        probe.write_text("")
-        probe.unlink()
-    except OSError as exc:
-        print(f"quadlink compare: error: cannot write to --out {out}: {exc.strerror or exc}", file=sys.stderr)
+    if not specs:
+        print("quadlink compare: error: nothing can be flown", file=sys.stderr)
         return 2
+    out = Path(args.out or f"compare_{args.suite}")
+    if not args.dry_run:
+        try:  # before any run: an unusable --out must not cost a whole sweep
+            out.mkdir(parents=True, exist_ok=True)
+            probe = out / ".write-test"
+            probe.write_text("")
+            probe.unlink()
+        except OSError as exc:
+            print(
+                f"quadlink compare: error: cannot write to --out {out}: {exc.strerror or exc}",
+                file=sys.stderr,
+            )
+            return 2
     command = "quadlink compare" + ("" if not argv else " " + shlex.join(argv))
-    if not args.quiet:
-        where = f"Dask cluster {args.dask}" if args.dask else f"{args.jobs} worker processes"
-        print(
-            f"{len(specs)} runs ({len(scen_names)} scenarios × {len(ctrls)} controllers × seeds) on {where}",
-            file=sys.stderr,
-        )
+    where = f"Dask cluster {args.dask}" if args.dask else f"{args.jobs} worker processes"
+    est = None
+    if args.dry_run or not args.quick:
+        est = estimate(specs, calibrate(specs), args.jobs)
+    print(plan_line(specs, settings, est, where), file=sys.stderr, flush=True)
+    if args.dry_run:
+        return 0
     t0 = time.perf_counter()
     try:
         with make_executor(args.jobs, args.dask) as ex:
-            results = run_sweep(specs, ex, ProgressBar(len(specs), quiet=args.quiet))
+            results = run_sweep(specs, ex, quiet=args.quiet)
     except RuntimeError as exc:
         print(f"quadlink compare: error: {exc}", file=sys.stderr)
         return 2
@@ -414,58 +745,23 @@ def main(argv: list[str] | None = None) -> int:
         print("quadlink compare: interrupted", file=sys.stderr)
         return 130
     wall = time.perf_counter() - t0
-    agg = tables.aggregate(results)
-    figures: list[Path] = []
-    if not args.no_plots:
-        from gains.compare_plots import plot_scenario
-
-        for sc in scen_names:
-            figures += plot_scenario(sc, [r for r in results if r.spec.scenario == sc], out / "figures")
-    out.mkdir(parents=True, exist_ok=True)
-    n_seeds = args.seeds or (1 if args.quick else DEFAULT_SEEDS)
-    per_scenario = {sc: scenario_markdown(sc, agg[sc], n_seeds) for sc in scen_names if sc in agg}
-    for sc, text in per_scenario.items():
-        (out / f"{sc}.md").write_text(f"<!-- generated by `{command}`; do not edit by hand -->\n\n" + text)
-    summary = summary_markdown(args, command, results, agg, missing, figures, wall)
-    (out / "summary.md").write_text(summary)
-    (out / "claims.md").write_text(
-        f"<!-- generated by `{command}`; do not edit by hand -->\n\n" + claims_markdown(agg)
-    )
-    files = tables.write_csv(results, agg, out)
-    if args.page:
-        page = Path(args.page)
-        head = (
-            summary.split("## Scenarios")[0]
-            .split("\n", 1)[1]
-            .replace("# quadlink compare — results", "")
-            .strip()
-        )
-        try:
-            missing_blocks = update_page(page, page_blocks(agg, head, results))
-        except OSError as exc:
-            print(f"quadlink compare: error: cannot update {page}: {exc.strerror or exc}", file=sys.stderr)
-            return 1
-        for name in missing_blocks:
-            print(f"quadlink compare: note: {page} has no generated:{name} block", file=sys.stderr)
+    summary = build_summary(results, settings, command, wall, args.ci, specs)
+    files = write_outputs(summary, out, results, plots=not args.no_plots)
+    blocks = render_blocks(summary)
+    rc = _update_page(args, blocks)
     if not args.quiet:
-        print(summary)
-        for text in per_scenario.values():
-            print(text)
-        print(
-            f"wrote {out}/summary.md, {len(per_scenario)} scenario tables, "
-            f"{', '.join(f.name for f in files)}, "
-            f"{len(figures)} figures"
-        )
+        print((out / "summary.md").read_text())
+        print(f"wrote {out}/summary.json and {len(files) - 1} more files")
     if args.quick:
-        problems = quick_check(agg, scen_names, ctrls)
+        problems = quick_check(summary, specs, files)
         if problems:
-            print("quadlink compare --quick: table incomplete:\n  " + "\n  ".join(problems), file=sys.stderr)
+            print(
+                "quadlink compare --quick: outputs incomplete:\n  " + "\n  ".join(problems[:40]),
+                file=sys.stderr,
+            )
             return 1
-        print(
-            f"quick check: {len(scen_names)} scenarios × {len(ctrls)} controllers complete and finite",
-            file=sys.stderr,
-        )
-    return 0
+        print(f"quick check: {len(specs)} runs, every table complete and finite", file=sys.stderr)
+    return rc
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -7,7 +7,7 @@
 * ``<scenario>_gains.png``     the six modulation gains k_x ... k_ψ over time.
 
 The layouts are ``quadlink.plots``' (the ones ``quadlink fly --log`` draws), fed with the traces a
-sweep worker returns (seed 0 of each controller); model frame NWU, z up, as the thesis plots.
+sweep worker returns (seed 0 of each controller at its level 1); model frame NWU, z up, as the thesis plots.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from gains.compare_tables import LABELS
+from gains.compare_claims import LABELS
 from gains.sweep import RunResult
 from quadlink import plots
 
@@ -59,10 +59,15 @@ def plot_errors(recs: dict[str, _TraceRecord], path: Path) -> Path:
     return plots._save(fig, plt, path)
 
 
+def _name(r: RunResult) -> str:
+    v = r.spec.variant
+    return LABELS.get(v.family, v.family) + (f" [{v.tag}]" if v.tag else "")
+
+
 def plot_scenario(scenario: str, results: list[RunResult], out_dir: Path) -> list[Path]:
     """All figures of one scenario from the results that carry traces; returns the files written."""
     recs = {
-        LABELS.get(r.spec.controller, r.spec.controller): _TraceRecord(r.traces, f"scenario {scenario}")
+        _name(r): _TraceRecord(r.traces, f"scenario {scenario}")
         for r in results
         if r.traces is not None and len(r.traces["t"]) > 1
     }

@@ -1,18 +1,25 @@
-"""Executor plumbing of ``quadlink compare``: one run per (scenario, controller, seed), in parallel.
+"""Executor plumbing of ``quadlink compare``: one run per (scenario, variant, seed), in parallel.
 
-:func:`run_one` flies one :class:`RunSpec` — in-process (``gains.inprocess.simulate``) or over
-MAVLink (a ``python -m sim_vehicle --lockstep`` child per run, flown by ``quadlink.demo.demo``,
-the same code path as ``quadlink demo``) — and returns a small, picklable :class:`RunResult`:
-the metrics of ``quadlink.metrics``, whether the run diverged, and (when asked) the traces the
-figures need.  :func:`run_sweep` maps it over any ``concurrent.futures.Executor``:
+:func:`run_one` flies one :class:`RunSpec` — in-process (the vehicle's physics in the worker,
+``quadlink.loop.run`` with an in-process plant port) or over MAVLink (a ``sim-vehicle --lockstep``
+child per run, flown by ``quadlink.demo.demo``, the same code path as ``quadlink demo``) — and
+returns a small, picklable :class:`RunResult`: the metrics on the **true** vehicle state (the
+measured-state ones beside them), the outcome, and (when asked) the traces the figures need.
+
+Only outcome-checked flights are data.  A run is *failed* (listed, never averaged in) when the
+vehicle crashed or the flight did not complete (the port's or the MAVLink flight's outcome), when
+it left the flight envelope (:func:`divergence`), ended early, or gave a non-finite metric.
+
+:func:`run_sweep` maps :func:`run_one` over any ``concurrent.futures.Executor``:
 :func:`make_executor` gives a ``ProcessPoolExecutor`` (``--jobs``) or a Dask cluster's executor
-(``--dask ADDRESS``, ``distributed.Client(address).get_executor()``).
+(``--dask ADDRESS``, ``distributed.Client(address).get_executor()``); progress is a tqdm bar.
 """
 
 from __future__ import annotations
 
 import contextlib
 import io
+import logging
 import math
 import multiprocessing as mp
 import os
@@ -23,11 +30,14 @@ from collections.abc import Callable, Iterator
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any
 
 import numpy as np
 
+from gains.compare_variants import Variant, build
 from gains.scenarios import SCENARIOS, Scenario, write_vehicle_file
+
+log = logging.getLogger(__name__)
 
 #: A run has diverged when the position error leaves this sphere [m] ...
 DIVERGE_POS_ERR = 10.0
@@ -36,25 +46,29 @@ DIVERGE_TILT = math.radians(80.0)
 #: State columns (thesis order) and reference columns kept in the traces: x, y, z, ψ.
 _STATE_COLS = [0, 2, 4, 10]
 _REF_COLS = [0, 1, 2, 9]
+#: Traces are kept at most at this rate [Hz] (figures of a 1e-4 s run need no 10 kHz trace).
+TRACE_RATE = 250.0
 #: How long to wait for a Dask scheduler to answer.
 DASK_CONNECT_TIMEOUT = "5s"
+#: Metric tuple orders.
+AXIS_METRICS: tuple[str, ...] = ("IAE", "ITAE", "RMSE")
+INPUT_METRICS: tuple[str, ...] = ("int_U2", "int_absU", "chattering")
 
 
 @dataclass(frozen=True)
 class RunSpec:
-    """One flight of the sweep.
+    """One flight of a suite.
 
-    scenario: name in :data:`gains.scenarios.SCENARIOS`; controller: ``make_controller`` name;
-    seed; duration [s] of the thesis trajectory; preset "digital" | "thesis"; rate [Hz] control
-    rate (period 1/rate, a whole multiple of the 1e-4 s physics step); mavlink: fly over MAVLink
-    instead of in-process; traces: return the per-step traces for the figures.
+    scenario: name in :data:`gains.scenarios.SCENARIOS`; variant: the controller configuration
+    (:class:`gains.compare_variants.Variant`); seed; duration [s] of the thesis trajectory; rate
+    [Hz] control rate (period 1/rate, a whole multiple of the 1e-4 s physics step); mavlink: fly
+    over MAVLink instead of in-process; traces: return the per-step traces for the figures.
     """
 
     scenario: str
-    controller: str
+    variant: Variant
     seed: int
     duration: float
-    preset: str = "digital"
     rate: float = 250.0
     mavlink: bool = False
     traces: bool = False
@@ -64,21 +78,26 @@ class RunSpec:
 class RunResult:
     """Outcome of one :class:`RunSpec`.
 
-    ok: finished without diverging; reason: why not (one line); fail_time [s] flight time of
-    the divergence; axes: {axis: (IAE, ITAE, RMSE)}; inputs: {U: (∫U² dt, ∫|U| dt, Σ|ΔU|)};
-    saturated_fraction; dist_peak (6,): max |Δ_i| of the vehicle's disturbance accelerations
-    (x, y, z [m/s²], φ, θ, ψ [rad/s²]; NaN over MAVLink, where the vehicle's internals are not
-    visible); wall_s: wall time of the run; traces: {name: float32 array} or None.
+    ok: an outcome-checked, complete flight (its numbers are data); reason: why not (one line);
+    fail_time [s] flight time of the failure; source: "truth" (the true vehicle state) or
+    "measured" (a MAVLink flight without a truth log); axes: {axis: (IAE, ITAE, RMSE)} on that
+    state; measured: the same on the state the controller saw (secondary); inputs: {U: (∫U² dt,
+    ∫|U| dt, Σ|ΔU|)}; saturated_fraction; dist_peak (6,): max |Δ_i| of the vehicle's disturbance
+    accelerations (x, y, z [m/s²], φ, θ, ψ [rad/s²]; NaN over MAVLink); outcome: the flight's
+    {"status", "cause"}; wall_s: wall time of the run; traces: {name: float32 array} or None.
     """
 
     spec: RunSpec
     ok: bool
     reason: str = ""
     fail_time: float = float("nan")
+    source: str = "truth"
     axes: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+    measured: dict[str, tuple[float, float, float]] = field(default_factory=dict)
     inputs: dict[str, tuple[float, float, float]] = field(default_factory=dict)
     saturated_fraction: float = float("nan")
     dist_peak: tuple[float, ...] = (float("nan"),) * 6
+    outcome: dict[str, str] = field(default_factory=dict)
     wall_s: float = 0.0
     traces: dict[str, np.ndarray] | None = None
 
@@ -93,9 +112,12 @@ def _limit_threads() -> None:
 
 
 def divergence(rec: Any) -> tuple[str, float] | None:
-    """(reason, flight time [s]) of the first sample where ``rec`` left the flight envelope, or None."""
-    st, ref, u, t = rec.state, rec.ref, rec.u, rec.t
-    bad = ~(np.all(np.isfinite(st), axis=1) & np.all(np.isfinite(u), axis=1))
+    """(reason, flight time [s]) of the first sample where ``rec`` left the flight envelope, or None.
+    Judged on the true state when the record has it."""
+    st = rec.truth if rec.has_truth() else rec.state
+    ref, u, t = rec.ref, rec.u, rec.t
+    u_ok = np.all(np.isfinite(u), axis=1) | np.all(np.isnan(u), axis=1)  # NaN row: no actuator output
+    bad = ~(np.all(np.isfinite(st), axis=1) & u_ok)
     pos_err = np.linalg.norm(st[:, [0, 2, 4]] - ref[:, 0:3], axis=1)
     tilt = np.maximum(np.abs(st[:, 6]), np.abs(st[:, 8]))
     checks = (
@@ -111,30 +133,88 @@ def divergence(rec: Any) -> tuple[str, float] | None:
     return first
 
 
-def _traces(rec: Any) -> dict[str, np.ndarray]:
+def _traces(rec: Any, rate: float) -> dict[str, np.ndarray]:
+    """Per-step traces for the figures (true state when recorded), decimated to TRACE_RATE."""
+    step = max(1, int(round(rate / TRACE_RATE)))
+    st = rec.truth if rec.has_truth() else rec.state
+    gains = rec.diag("gains") if "gains" in rec.diagnostics else np.full((len(rec), 6), np.nan)
     return {
-        "t": rec.t.astype(np.float32),
-        "pos": rec.state[:, _STATE_COLS].astype(np.float32),
-        "ref": rec.ref[:, _REF_COLS].astype(np.float32),
-        "u": rec.u.astype(np.float32),
-        "gains": rec.gains.astype(np.float32),
+        "t": rec.t[::step].astype(np.float32),
+        "pos": st[::step, _STATE_COLS].astype(np.float32),
+        "ref": rec.ref[::step, _REF_COLS].astype(np.float32),
+        "u": rec.u[::step].astype(np.float32),
+        "gains": gains[::step].astype(np.float32),
     }
 
 
-def _fly_inprocess(spec: RunSpec, sc: Scenario) -> Any:
-    from gains.inprocess import simulate
+# ----------------------------------------------------------------------------- in-process
 
-    return simulate(
-        spec.controller,
-        "thesis",
-        vehicle_params=sc.vehicle_params(),
-        sim_config=sc.sim_config(spec.seed),
-        control_period=1.0 / spec.rate,
-        duration=spec.duration,
-        preset=spec.preset,
-        sensor_noise=sc.sensor_noise,
-        seed=spec.seed,
-    )
+
+class _Watch:
+    """Step hook of an in-process run: the peak |Δ_i| of the vehicle's disturbance at each step."""
+
+    def __init__(self, vehicle: Any) -> None:
+        self.vehicle = vehicle
+        self.peak = np.zeros(6)
+        self._dist = getattr(vehicle, "disturbance_now", None)
+
+    def __call__(self, tau: float, obs: Any, ref: Any, out: Any) -> None:
+        if self._dist is not None:
+            np.maximum(self.peak, np.abs(self._dist()), out=self.peak)
+
+
+def make_port(vehicle: Any, period: float, sensor_noise: float, seed: int) -> Any:
+    """The in-process plant port: ``sim_vehicle.inprocess.InProcessPort`` (the vehicle's own, with
+    crash and outcome information) when installed, else ``gains.inprocess.InProcessPort``."""
+    try:
+        from sim_vehicle.inprocess import InProcessPort  # type: ignore[import-not-found]
+    except ModuleNotFoundError:
+        from gains.inprocess import InProcessPort
+
+        return InProcessPort(vehicle, period, sensor_noise, seed)
+    return InProcessPort(vehicle, period, output="actuator", sensor_noise=sensor_noise, seed=seed)
+
+
+def port_outcome(port: Any) -> dict[str, str]:
+    """{"status", "cause"} from the port (or its vehicle) when it reports one: a crash, a failsafe."""
+    out = getattr(port, "outcome", None)
+    if callable(out):
+        out = out()
+    if out is not None:
+        status = out.get("status") if isinstance(out, dict) else getattr(out, "status", None)
+        cause = out.get("cause", "") if isinstance(out, dict) else getattr(out, "cause", "")
+        if status is not None:
+            return {"status": str(status), "cause": str(cause)}
+    vehicle = getattr(port, "vehicle", None)
+    if getattr(vehicle, "crashed", False) or getattr(port, "crashed", False):
+        return {"status": "crashed", "cause": str(getattr(vehicle, "crash_cause", "") or "vehicle crashed")}
+    return {"status": "complete", "cause": ""}
+
+
+def _fly_inprocess(spec: RunSpec, sc: Scenario) -> tuple[Any, dict[str, str], np.ndarray]:
+    from quadlink.loop import run
+    from quadlink.record import FlightRecord
+    from quadlink.reference import make_reference
+    from sim_vehicle.dynamics import Vehicle
+
+    ctrl = build(spec.variant, spec.rate)
+    vehicle = Vehicle(sc.vehicle_params(), sc.sim_config(spec.seed))
+    port = make_port(vehicle, 1.0 / spec.rate, sc.sensor_noise, spec.seed)
+    watch = _Watch(vehicle)
+    meta = {
+        "controller": spec.variant.controller,
+        "variant": spec.variant.id,
+        "scenario": spec.scenario,
+        "seed": spec.seed,
+        "control_period": 1.0 / spec.rate,
+        "hover_thrust": ctrl.model.hover_thrust if hasattr(ctrl, "model") else 1.1 * 9.81,
+        "mode": "in-process",
+    }
+    rec = run(ctrl, make_reference("thesis"), port, spec.duration, FlightRecord(meta), on_step=watch)
+    return rec, port_outcome(port), watch.peak
+
+
+# ----------------------------------------------------------------------------- MAVLink
 
 
 def demo_args(
@@ -163,32 +243,77 @@ def demo_args(
     return args
 
 
-def _fly_mavlink(spec: RunSpec, sc: Scenario) -> Any:
-    """``quadlink demo``'s path: a lockstep vehicle child on a free port, flown with quadlink.fly."""
+def vehicle_supports(option: str) -> bool:
+    """Whether ``sim-vehicle`` has the command-line option (e.g. ``--truth-log``)."""
+    try:
+        from sim_vehicle.cli import build_parser
+    except ImportError:
+        return False
+    return any(option in a.option_strings for a in build_parser()._actions)
+
+
+def attach_truth(rec: Any, truth_log: Path) -> bool:
+    """Fill ``rec.truth`` from a ``sim-vehicle --truth-log`` file (arrays ``t`` [s] vehicle time,
+    ``state`` (N, 12)): each record step (flight time τ = t − meta t0) gets the truth row of the
+    same vehicle time.  False (truth left NaN) when the file is missing or does not cover the flight."""
+    try:
+        with np.load(truth_log, allow_pickle=False) as z:
+            tt, st = np.asarray(z["t"], dtype=float), np.asarray(z["state"], dtype=float)
+    except (OSError, KeyError, ValueError) as exc:
+        log.warning("truth log %s unusable: %s", truth_log, exc)
+        return False
+    if len(tt) == 0 or len(rec) == 0:
+        return False
+    tv = rec.t + float(rec.meta.get("t0", 0.0))
+    idx = np.clip(np.searchsorted(tt, tv - 1e-7), 0, len(tt) - 1)
+    if np.max(np.abs(tt[idx] - tv)) > 1e-6:  # the log must have a row at every observation time
+        log.warning("truth log %s does not match the flight's observation times", truth_log)
+        return False
+    rec.truth[:] = st[idx]
+    return True
+
+
+def _fly_mavlink(spec: RunSpec, sc: Scenario) -> tuple[Any, dict[str, str], np.ndarray]:
+    """``quadlink demo``'s path: a lockstep vehicle child on a free port, flown with quadlink.fly,
+    scored on the vehicle's truth log when sim-vehicle writes one."""
     from quadlink.demo import demo
 
+    v = spec.variant
+    if v.knob or v.mu != "preset" or v.params_text is not None or not v.input_clamp:
+        raise ValueError(f"variant {v.id} cannot be flown over MAVLink here (only plain presets)")
     with tempfile.TemporaryDirectory(prefix="quadlink-compare-") as tmp:
         vfile = write_vehicle_file(sc, spec.seed, Path(tmp) / "vehicle.toml")
-        args = demo_args(
-            spec.controller,
-            spec.duration,
-            spec.rate,
-            spec.preset,
-            str(Path(tmp) / "log"),
-            [f"--vehicle={vfile}", "--quiet"],
-        )
+        truth_log = Path(tmp) / "truth.npz"
+        vargs = [f"--vehicle={vfile}", "--quiet"]
+        if vehicle_supports("--truth-log"):
+            vargs.append(f"--truth-log={truth_log}")
+        args = demo_args(v.controller, spec.duration, spec.rate, v.preset, str(Path(tmp) / "log"), vargs)
         result = demo(args, out=io.StringIO())
-    if result.exit_code != 0 and (result.record is None or len(result.record) == 0):
-        raise RuntimeError(f"MAVLink flight failed: {result.message}")
-    if result.exit_code != 0:
-        raise _PartialFlightError(result.message, result.record)
-    return result.record
+        rec = result.record
+        if rec is None or len(rec) == 0:
+            raise RuntimeError(f"MAVLink flight failed: {result.message}")
+        attach_truth(rec, truth_log)
+    outcome = rec.meta.get("outcome") if isinstance(rec.meta.get("outcome"), dict) else None
+    if outcome is None:
+        outcome = {"status": "complete" if result.exit_code == 0 else "failed", "cause": result.message}
+    if result.exit_code != 0 and outcome.get("status") == "complete":
+        outcome = {"status": "failed", "cause": result.message}
+    return (
+        rec,
+        {"status": str(outcome.get("status")), "cause": str(outcome.get("cause", ""))},
+        np.full(6, np.nan),
+    )
 
 
-class _PartialFlightError(RuntimeError):
-    def __init__(self, message: str, record: Any) -> None:
-        super().__init__(message)
-        self.record = record
+# ----------------------------------------------------------------------------- one run
+
+
+def _metric_tuples(
+    m: Any,
+) -> tuple[dict[str, tuple[float, float, float]], dict[str, tuple[float, float, float]]]:
+    axes = {a: (v.iae, v.itae, v.rmse) for a, v in m.axes.items()}
+    inputs = {k: (v.energy, v.effort, v.chattering) for k, v in m.inputs.items()}
+    return axes, inputs
 
 
 def run_one(spec: RunSpec) -> RunResult:
@@ -199,33 +324,34 @@ def run_one(spec: RunSpec) -> RunResult:
     t0 = time.perf_counter()
     sc = SCENARIOS[spec.scenario]
     try:
-        rec = _fly_mavlink(spec, sc) if spec.mavlink else _fly_inprocess(spec, sc)
-    except _PartialFlightError as exc:
-        t_end = float(exc.record.t[-1]) if len(exc.record) else 0.0
-        return RunResult(spec, False, f"flight aborted: {exc}", t_end, wall_s=time.perf_counter() - t0)
+        rec, outcome, peak = _fly_mavlink(spec, sc) if spec.mavlink else _fly_inprocess(spec, sc)
     except Exception as exc:  # a diverging plant can raise anywhere; the run is failed, not the sweep
         text = str(exc).strip().splitlines()
         reason = f"{type(exc).__name__}: {text[0] if text else ''}"
-        return RunResult(spec, False, reason, wall_s=time.perf_counter() - t0)
-    res = RunResult(spec, True)
+        return RunResult(
+            spec, False, reason, outcome={"status": "error", "cause": reason}, wall_s=time.perf_counter() - t0
+        )
+    res = RunResult(spec, True, outcome=outcome, dist_peak=tuple(float(x) for x in peak))
+    if outcome.get("status") != "complete":
+        res.ok, res.reason = False, f"{outcome.get('status')}: {outcome.get('cause', '')}".rstrip(": ")
     if len(rec) < 2 or rec.t[-1] < spec.duration - 2.0 / spec.rate - 1e-9:
-        res.ok, res.reason = False, f"record ends at {rec.t[-1] if len(rec) else 0:.2f} s"
-    div = divergence(rec)
-    if div is not None:
+        res.ok = False
+        res.reason = res.reason or f"record ends at {rec.t[-1] if len(rec) else 0:.2f} s"
+        res.fail_time = float(rec.t[-1]) if len(rec) else 0.0
+    div = divergence(rec) if len(rec) else None
+    if div is not None and res.ok:
         res.ok, res.reason, res.fail_time = False, div[0], div[1]
     if len(rec):
-        m = compute_metrics(rec)
-        res.axes = {a: (v.iae, v.itae, v.rmse) for a, v in m.axes.items()}
-        res.inputs = {k: (v.energy, v.effort, v.chattering) for k, v in m.inputs.items()}
+        res.source = "truth" if rec.has_truth() else "measured"
+        m = compute_metrics(rec, source=res.source)
+        res.axes, res.inputs = _metric_tuples(m)
+        res.measured = _metric_tuples(compute_metrics(rec, source="measured"))[0]
         res.saturated_fraction = m.saturated_fraction
         finite = [x for v in (*res.axes.values(), *res.inputs.values()) for x in v]
         if res.ok and not all(math.isfinite(x) for x in finite):
             res.ok, res.reason = False, "non-finite metric"
-    dist = rec.extra.get("disturbance") if hasattr(rec, "extra") else None
-    if dist is not None and len(dist):
-        res.dist_peak = tuple(float(x) for x in np.nanmax(np.abs(dist), axis=0))
-    if spec.traces and len(rec):
-        res.traces = _traces(rec)
+        if spec.traces:
+            res.traces = _traces(rec, spec.rate)
     res.wall_s = time.perf_counter() - t0
     return res
 
@@ -265,64 +391,45 @@ def make_executor(jobs: int = 2, dask_address: str | None = None) -> Iterator[Ex
             raise
 
 
-class ProgressBar:
-    """``[#####-----] 12/60 runs  1:02 elapsed  ~2:10 left`` on stderr: redrawn in place on a
-    terminal, one line per 10 % otherwise, nothing when ``quiet``."""
+def progress_bar(total: int, quiet: bool = False, desc: str = "runs") -> Any:
+    """A tqdm bar on stderr (disabled when ``quiet`` or tqdm is not installed)."""
+    try:
+        from tqdm import tqdm
+    except ModuleNotFoundError:
+        tqdm = None
+    if tqdm is None or quiet:
+        return contextlib.nullcontext(_NoBar())
+    return tqdm(total=total, desc=desc, unit="run", file=sys.stderr, mininterval=1.0, dynamic_ncols=True)
 
-    def __init__(self, total: int, out: TextIO | None = None, quiet: bool = False, width: int = 30) -> None:
-        self.total = max(1, total)
-        self.out = out if out is not None else sys.stderr
-        self.quiet = quiet
-        self.width = width
-        self.done = 0
-        self.failed = 0
-        self.t0 = time.monotonic()
-        self.tty = bool(getattr(self.out, "isatty", lambda: False)())
-        self._next_pct = 10
 
-    @staticmethod
-    def _clock(s: float) -> str:
-        s = int(round(s))
-        return f"{s // 60}:{s % 60:02d}"
+class _NoBar:
+    def update(self, n: int = 1) -> None:
+        pass
 
-    def advance(self, failed: bool = False) -> None:
-        self.done += 1
-        self.failed += int(failed)
-        if self.quiet:
-            return
-        pct = 100 * self.done // self.total
-        if not self.tty and pct < self._next_pct and self.done < self.total:
-            return
-        self._next_pct = pct // 10 * 10 + 10
-        el = time.monotonic() - self.t0
-        left = el / self.done * (self.total - self.done)
-        n = self.width * self.done // self.total
-        bar = "#" * n + "-" * (self.width - n)
-        fail = f"  {self.failed} failed" if self.failed else ""
-        times = f"{self._clock(el)} elapsed  ~{self._clock(left)} left"
-        line = f"[{bar}] {self.done}/{self.total} runs  {times}{fail}"
-        self.out.write(("\r" + line) if self.tty else (line + "\n"))
-        if self.tty and self.done == self.total:
-            self.out.write("\n")
-        self.out.flush()
+    def set_postfix_str(self, s: str) -> None:
+        pass
 
 
 def run_sweep(
     specs: list[RunSpec],
     executor: Executor,
-    progress: ProgressBar | None = None,
+    quiet: bool = False,
     fn: Callable[[RunSpec], RunResult] = run_one,
 ) -> list[RunResult]:
     """Submit every spec to ``executor`` and collect the results (in the order of ``specs``)."""
     futures: dict[Future[RunResult], int] = {executor.submit(fn, s): i for i, s in enumerate(specs)}
     results: list[RunResult | None] = [None] * len(specs)
-    for fut in as_completed(futures):
-        i = futures[fut]
-        try:
-            r = fut.result()
-        except Exception as exc:  # a worker that died (killed, out of memory) fails its run only
-            r = RunResult(specs[i], False, f"worker error: {type(exc).__name__}: {exc}")
-        results[i] = r
-        if progress is not None:
-            progress.advance(failed=not r.ok)
+    failed = 0
+    with progress_bar(len(specs), quiet) as bar:
+        for fut in as_completed(futures):
+            i = futures[fut]
+            try:
+                r = fut.result()
+            except Exception as exc:  # a worker that died (killed, out of memory) fails its run only
+                r = RunResult(specs[i], False, f"worker error: {type(exc).__name__}: {exc}")
+            results[i] = r
+            failed += not r.ok
+            bar.update(1)
+            if failed:
+                bar.set_postfix_str(f"{failed} failed")
     return [r for r in results if r is not None]

@@ -1,0 +1,338 @@
+"""Controller variants of ``quadlink compare``: families, their aggressiveness knobs, and the build.
+
+A :class:`Variant` is one controller configuration (picklable, hashable: it travels to Dask
+workers): the controller, its base parameter set, the μ choice, a knob and its level, and the
+thesis-suite options (command-filter ω_n, no input clamp, network weight set).  :func:`build`
+turns it into a ``quadlink.control`` controller — the *only* place of compare that knows how
+parameters are set.
+
+Families of the fronts suite (:data:`FAMILIES`), each swept over :data:`LEVELS` of its knob, with
+every adaptive gain's ceiling k_max from the physical limits (:func:`gain_limits`), never from SMC's
+fixed gain:
+
+* ``smc``: k_i = level × k_SMC,i (digital preset), capped at the physical limit k_max,i;
+* ``asmc`` (the retuned leakage law): ζ2,i → level × ζ2,i, k_max,i = physical limit;
+* ``arbfsmc-online``: adaptation gain Γ × level, k_max,i = physical limit;
+* ``abpsmc``, ``almsmc``, ``arbfsmc`` (offline networks): output k × level, capped at k_max,i;
+* ``stsmc``, ``se3`` (when the controller registry has them): their own gain scale.
+
+μ (the linear reaching term of the equivalent control, Table 4.3) is a declared choice, flown both
+ways for every family that has it: ``mu=zero`` (μ = 0 for all) and ``mu=table4.3`` (Table 4.3's
+μ₁..μ₆ for all, SMC included).  The thesis's asymmetric set (SMC without μ, the adaptive
+controllers with it) is formed from those runs in the analysis, as a labelled variant.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from quadlink.control.params import CHANNELS
+
+#: Table 4.3's μ₁..μ₆ (x, y, z, φ, θ, ψ) [1/s].
+MU_TABLE_4_3: tuple[float, ...] = (8.0, 0.0, 0.0, 0.0025, 0.0025, 0.00025)
+MU_CHOICES: tuple[str, ...] = ("zero", "table4.3")
+#: μ of the preset as it is (the thesis suite: Table 4.2 for SMC, Table 4.3 for the adaptive ones).
+MU_PRESET = "preset"
+#: Aggressiveness levels of every family's knob (1 = the preset's own setting).
+LEVELS: tuple[float, ...] = (0.25, 0.5, 1.0, 2.0, 4.0)
+QUICK_LEVELS: tuple[float, ...] = (1.0, 2.0)
+
+
+@dataclass(frozen=True)
+class Family:
+    """A controller family of the fronts suite: its controller, knob and levels.
+
+    uses_mu: the family's channels have the μ term (else it is flown once, under ``mu=zero``'s
+    name, and the same runs stand for both μ choices); what: the knob in words.
+    """
+
+    name: str
+    controller: str
+    knob: str
+    label: str
+    what: str
+    uses_mu: bool = True
+
+
+FAMILIES: tuple[Family, ...] = (
+    Family("smc", "smc", "k_scale", "SMC", "fixed gains k_i = level × k_SMC,i, capped at k_max,i"),
+    Family("asmc", "asmc", "zeta_scale", "ASMC", "leakage law ζ2,i × level, k_max,i physical"),
+    Family(
+        "arbfsmc-online", "arbfsmc-online", "gamma_scale", "ARBFSMC-online", "Γ × level, k_max,i physical"
+    ),
+    Family("abpsmc", "abpsmc", "output_scale", "ABPSMC", "network output k × level, capped at k_max,i"),
+    Family("almsmc", "almsmc", "output_scale", "ALMSMC", "network output k × level, capped at k_max,i"),
+    Family("arbfsmc", "arbfsmc", "output_scale", "ARBFSMC", "network output k × level, capped at k_max,i"),
+    Family("stsmc", "stsmc", "gain_scale", "STSMC", "super-twisting gains × level"),
+    Family("se3", "se3", "gain_scale", "SE(3)", "PID/SE(3) gains × level", uses_mu=False),
+)
+FAMILY_BY_NAME: dict[str, Family] = {f.name: f for f in FAMILIES}
+#: The reference every variant is paired with: SMC at level 1 (the preset's k_SMC), same μ choice.
+REFERENCE_FAMILY = "smc"
+REFERENCE_LEVEL = 1.0
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One controller configuration.
+
+    family: :data:`FAMILIES` name (or the controller name in the thesis suite); controller: the
+    registry name; knob, level: the aggressiveness knob and its value ("" and 1 for none); mu:
+    "zero" | "table4.3" | "preset"; preset: base parameter set "digital" | "thesis"; law: ASMC's
+    law ("thesis" = Eq. 4.71/4.79 as printed, "tracking", None = the preset's); cmd_filter_wn
+    [rad/s] (None = the preset's); input_clamp: False = no controller saturation (thesis suite);
+    weights: network weight set "digital" | "thesis"; k_max: "physical" (adaptive ceilings from
+    :func:`gain_limits`) or "preset"; params_text / params_name: a ``--params`` file's TOML text
+    and its name (a user-defined variant, replacing ``preset``); tag: a label appended to the id
+    (the thesis suite's timing).
+    """
+
+    family: str
+    controller: str
+    knob: str = ""
+    level: float = 1.0
+    mu: str = MU_PRESET
+    preset: str = "digital"
+    law: str | None = None
+    cmd_filter_wn: float | None = None
+    input_clamp: bool = True
+    weights: str = "digital"
+    k_max: str = "physical"
+    params_text: str | None = None
+    params_name: str | None = None
+    tag: str = ""
+
+    @property
+    def id(self) -> str:
+        """Stable identifier, e.g. ``smc@k_scale=2/mu=zero`` (keys of summary.json)."""
+        s = self.family
+        if self.knob:
+            s += f"@{self.knob}={self.level:g}"
+        if self.params_name:
+            s += f"[{self.params_name}]"
+        if self.mu != MU_PRESET:
+            s += f"/mu={self.mu}"
+        if self.tag:
+            s += f"/{self.tag}"
+        return s
+
+    def describe(self) -> dict[str, Any]:
+        """The variant's settings (JSON-able)."""
+        d = dataclasses.asdict(self)
+        d.pop("params_text")
+        d["id"] = self.id
+        return d
+
+
+# ------------------------------------------------------------------------------------ the plan
+
+
+def fronts_variants(
+    families: list[str] | tuple[str, ...],
+    levels: tuple[float, ...] = LEVELS,
+    mu_choices: tuple[str, ...] = MU_CHOICES,
+    available: tuple[str, ...] | None = None,
+) -> list[Variant]:
+    """Every (family, level, μ choice) of the fronts suite, the reference level always included.
+    ``available``: controller names that can be built (families outside it are left out)."""
+    out: list[Variant] = []
+    for name in families:
+        fam = FAMILY_BY_NAME[name]
+        if available is not None and fam.controller not in available:
+            continue
+        lv = tuple(sorted(set(levels) | ({REFERENCE_LEVEL} if name == REFERENCE_FAMILY else set())))
+        for mu in mu_choices if fam.uses_mu else mu_choices[:1]:
+            out += [Variant(fam.name, fam.controller, fam.knob, lev, mu) for lev in lv]
+    return out
+
+
+def reference_of(v: Variant) -> Variant:
+    """The SMC reference a variant is paired with (SMC, level 1, same μ choice and base)."""
+    fam = FAMILY_BY_NAME[REFERENCE_FAMILY]
+    mu = v.mu if v.mu in MU_CHOICES else MU_PRESET
+    if v.family in FAMILY_BY_NAME and not FAMILY_BY_NAME[v.family].uses_mu:
+        mu = MU_CHOICES[0]
+    return Variant(fam.name, fam.controller, fam.knob, REFERENCE_LEVEL, mu, v.preset)
+
+
+#: Thesis suite timings: (tag, control rate [Hz], command-filter ω_n [rad/s]) — the thesis's step
+#: with its 300 rad/s filter, and 250 Hz with the 30 rad/s filter.
+THESIS_TIMINGS: tuple[tuple[str, float, float], ...] = (("T=1e-4s", 10_000.0, 300.0), ("250Hz", 250.0, 30.0))
+THESIS_CONTROLLERS: tuple[str, ...] = ("smc", "asmc", "abpsmc", "almsmc", "arbfsmc")
+
+
+def thesis_variants(
+    controllers: tuple[str, ...] = THESIS_CONTROLLERS, wn: float = 300.0, tag: str = ""
+) -> list[Variant]:
+    """The thesis suite's controllers: thesis preset (Table 4.2 for SMC, Table 4.3 with Eq. 4.71/4.79
+    as printed for ASMC, the thesis weight set for the networks), no input clamp, command filter ω_n."""
+    return [
+        Variant(
+            c,
+            c,
+            preset="thesis",
+            law="thesis" if c == "asmc" else None,
+            cmd_filter_wn=wn,
+            input_clamp=False,
+            weights="thesis",
+            k_max="preset",
+            tag=tag,
+        )
+        for c in controllers
+    ]
+
+
+# ------------------------------------------------------------------------------------ the build
+# Everything below adapts a Variant to quadlink.control's parameter API.
+
+
+def gain_limits(model: Any, preset: Any, rate: float, channels: Any) -> tuple[float, ...]:
+    """Per-channel k_max [channel units]: ``quadlink.control.limits.physical_gain_limits`` when the
+    control package has it; else the authority of the nominal vehicle (g·tan(max tilt) for x, y;
+    full thrust − weight for z; torque/inertia for φ, θ, ψ) capped by the no-ringing discrete-time
+    condition T·(μ + k/ε) ≤ 1 of each channel."""
+    try:
+        from quadlink.control.limits import physical_gain_limits  # type: ignore[import-not-found]
+    except ModuleNotFoundError:
+        physical_gain_limits = None
+    if physical_gain_limits is not None:
+        return tuple(float(k) for k in physical_gain_limits(model, preset, rate))
+    from quadlink.control.cascade import input_limits
+
+    u1, u2, u3, u4 = input_limits(model)
+    authority = (
+        model.g * math.tan(preset.max_tilt),
+        model.g * math.tan(preset.max_tilt),
+        u1 / model.mass - model.g,
+        u2 / model.Ix,
+        u3 / model.Iy,
+        u4 / model.Iz,
+    )
+    period = 1.0 / rate
+    return tuple(
+        min(a, max(c.eps * (1.0 / period - c.mu), 0.0)) for a, c in zip(authority, channels, strict=True)
+    )
+
+
+class _ScaledGain:
+    """A modulation gain scaled by ``scale`` and capped at ``k_max`` (offline network output scale)."""
+
+    def __init__(self, inner: Any, scale: float, k_max: float) -> None:
+        self.inner, self.scale, self.k_max = inner, scale, k_max
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+    def update(self, t: float, dt: float, e: float, edot: float, s: float, u_l: float) -> float:
+        return min(self.scale * self.inner.update(t, dt, e, edot, s, u_l), self.k_max)
+
+
+def weights_file(weight_set: str, method: str) -> Path | None:
+    """The network file of a weight set ("digital": the default location; "thesis": the thesis
+    suite's set), or None when not shipped."""
+    from quadlink.control import networks
+
+    if weight_set == "digital":
+        p = networks.default_weights_dir() / f"{method}.npz"
+    else:
+        p = Path(networks.__file__).resolve().parent / "weights" / weight_set / f"{method}.npz"
+    return p if p.is_file() else None
+
+
+def build(v: Variant, rate: float, model: Any = None) -> Any:
+    """The controller of ``v`` for control at ``rate`` [Hz] with the nominal ``model`` (default
+    Table 4.1).  Raises ValueError (one line) when it cannot be built (unknown controller,
+    weights not shipped, bad parameter file)."""
+    from quadlink.control import make_controller
+    from quadlink.control.cascade import CascadeController
+    from quadlink.control.factory import controller_registry
+    from quadlink.control.params import get_preset
+    from quadlink.model import NominalModel
+
+    model = model or NominalModel()
+    if v.params_text is not None:
+        raise ValueError(
+            f"--params {v.params_name}: this checkout has no quadlink.control.params.load_params"
+        )
+    reg = controller_registry()
+    if v.controller not in reg:
+        raise ValueError(f"unknown controller {v.controller!r}; valid: {', '.join(reg)}")
+    if v.knob == "gain_scale":  # STSMC, SE(3): their own parameters
+        return make_controller(v.controller, model, v.preset)
+    p = get_preset(v.preset)
+    if v.mu in MU_CHOICES:
+        mus = MU_TABLE_4_3 if v.mu == "table4.3" else (0.0,) * 6
+        p = dataclasses.replace(
+            p,
+            smc=tuple(dataclasses.replace(c, mu=m) for c, m in zip(p.smc, mus, strict=True)),
+            asmc=tuple(dataclasses.replace(c, mu=m) for c, m in zip(p.asmc, mus, strict=True)),
+        )
+    builder, family = reg[v.controller]
+    channels = p.smc if family == "smc" else p.asmc
+    kmax = gain_limits(model, p, rate, channels)
+    kw: dict[str, Any] = {}
+    if v.controller == "asmc" and v.law:
+        kw["law"] = v.law
+    if v.controller in ("abpsmc", "almsmc", "arbfsmc", "arbfsmc-online"):
+        from quadlink.control.networks import CONTROLLERS
+
+        f = weights_file(v.weights, CONTROLLERS[v.controller])
+        if f is None:
+            raise ValueError(f"weight set {v.weights!r} has no {CONTROLLERS[v.controller]}.npz")
+        kw["weights"] = str(f)
+    level = v.level
+    if v.knob == "k_scale":
+        # above level 1 capped at k_max,i, but never below the preset's own gain (level 1 = the preset)
+        ks = tuple(min(level * k, max(k, km)) for k, km in zip(p.k_smc, kmax, strict=True))
+        p = dataclasses.replace(p, k_smc=ks)
+    elif v.knob == "zeta_scale" or (v.controller == "asmc" and v.k_max == "physical"):
+        scale = level if v.knob == "zeta_scale" else 1.0
+        p = dataclasses.replace(
+            p,
+            tracking_law=tuple(
+                dataclasses.replace(q, zeta2=scale * q.zeta2, k_max=max(km, q.k_min))
+                for q, km in zip(p.tracking_law, kmax, strict=True)
+            ),
+        )
+    elif v.knob == "gamma_scale":
+        kw["gamma_scale"] = level
+    gains = [builder(i, ch, p, model, **kw) for i, ch in enumerate(CHANNELS)]
+    if v.controller == "arbfsmc-online" and v.k_max == "physical":
+        for g, km in zip(gains, kmax, strict=True):
+            g.params = dataclasses.replace(g.params, k_max=max(km, g.params.eta))
+    if v.knob == "output_scale":
+        gains = [_ScaledGain(g, level, km) for g, km in zip(gains, kmax, strict=True)]
+    ctrl = CascadeController(
+        model,
+        channels,
+        gains,
+        cmd_filter_wn=p.cmd_filter_wn if v.cmd_filter_wn is None else v.cmd_filter_wn,
+        max_tilt=p.max_tilt,
+        u1_min_frac=p.u1_min_frac,
+        name=v.controller,
+    )
+    if not v.input_clamp:
+        ctrl.limits = (math.inf,) * 4  # no controller saturation (U1 still >= 0)
+    return ctrl
+
+
+def buildable(variants: list[Variant], rate: float) -> tuple[list[Variant], dict[str, str]]:
+    """(variants that can be built, {controller: why not}) — one build per distinct controller
+    configuration."""
+    ok: list[Variant] = []
+    why: dict[str, str] = {}
+    for v in variants:
+        key = v.controller
+        if key in why:
+            continue
+        try:
+            build(v, rate)
+        except ValueError as exc:
+            why[key] = str(exc).splitlines()[0]
+            continue
+        ok.append(v)
+    return ok, why
