@@ -456,7 +456,8 @@ def plot_fronts(summary: dict[str, Any], out_dir: Path) -> list[Path]:
                 ax.set_xlabel(COST_LABELS[cost])
                 ax.set_ylabel("IAE (geometric mean over x, y, z, yaw)")
                 ax.grid(True, which="both", alpha=0.3)
-            axes[0].legend(fontsize=8, loc="best")
+            if axes[0].get_legend_handles_labels()[0]:
+                axes[0].legend(fontsize=8, loc="best")
             fig.suptitle(
                 f"Fronts — scenario {name}, {view} (mean over seeds; numbers: knob level; "
                 "× = level with a failed run)"

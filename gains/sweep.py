@@ -113,8 +113,8 @@ def _limit_threads() -> None:
 
 def divergence(rec: Any) -> tuple[str, float] | None:
     """(reason, flight time [s]) of the first sample where ``rec`` left the flight envelope, or None.
-    Judged on the true state when the record has it."""
-    st = rec.truth if rec.has_truth() else rec.state
+    Judged on the true state when the record has one (a non-finite true state is a divergence)."""
+    st = rec.truth if bool(np.isfinite(rec.truth).any()) else rec.state
     ref, u, t = rec.ref, rec.u, rec.t
     u_ok = np.all(np.isfinite(u), axis=1) | np.all(np.isnan(u), axis=1)  # NaN row: no actuator output
     bad = ~(np.all(np.isfinite(st), axis=1) & u_ok)

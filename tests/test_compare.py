@@ -1,132 +1,250 @@
-"""``quadlink compare``: the quick CI run end to end, tables, failures, scenarios, Dask and MAVLink sweeps."""
+"""``quadlink compare``: statistics, fronts, variants, summary.json, both quick suites end to end,
+failed runs, parameter files, Dask and MAVLink sweeps, the results page."""
 
 from __future__ import annotations
 
-import csv
+import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from gains import compare, compare_tables
-from gains.compare_report import claim_results
-from gains.scenarios import QUICK_SCENARIOS, SCENARIO_NAMES, SCENARIOS, write_vehicle_file
+from gains import compare, compare_frontsuite, compare_thesis
+from gains.compare_analysis import make_cells, summarize
+from gains.compare_claims import CLAIMS, FAILS, HOLDS, NA, OPEN, claim_verdict
+from gains.compare_fronts import Point, compare_fronts, interp_front, lowest_segments, pareto_front
+from gains.compare_stats import mean_ci, paired_log_ratio, t_cdf, t_quantile
+from gains.compare_variants import (
+    MU_TABLE_4_3,
+    Variant,
+    build,
+    fronts_variants,
+    gain_limits,
+    reference_of,
+    thesis_variants,
+)
+from gains.scenarios import SCENARIO_NAMES, SCENARIOS, write_vehicle_file
 from gains.sweep import RunResult, RunSpec, divergence, make_executor, run_one, run_sweep
 from quadlink.control.api import AttitudeCommand, ControlOutput
 from quadlink.control.params import get_preset
+from quadlink.model import NominalModel
 from quadlink.record import FlightRecord
-from sim_vehicle.params import load_vehicle_file
 
-WEIGHTS = Path(__file__).resolve().parents[1] / "gains" / "weights"
-ALL_WEIGHTS = all((WEIGHTS / f"{m}.npz").is_file() for m in ("bp", "lm", "rbf"))
+SMC = Variant("smc", "smc", "k_scale", 1.0, "zero")
+ASMC = Variant("asmc", "asmc", "zeta_scale", 1.0, "zero")
 
-
-@pytest.fixture(scope="module")
-def quick(tmp_path_factory):
-    """One real ``quadlink compare --quick`` (the CI command) into a temporary directory."""
-    out = tmp_path_factory.mktemp("compare_quick")
-    rc = compare.main(["--quick", "--quiet", "--out", str(out)])
-    return rc, out
+# ----------------------------------------------------------------------------------- statistics
 
 
-def test_quick_run_exits_zero_and_writes_every_file(quick):
-    rc, out = quick
-    assert rc == 0
-    for name in ("summary.md", "claims.md", "summary.csv", "runs.csv", *(f"{s}.md" for s in QUICK_SCENARIOS)):
-        assert (out / name).stat().st_size > 0, name
-    figs = sorted(p.name for p in (out / "figures").glob("*.png"))
-    for sc in QUICK_SCENARIOS:
-        if SCENARIOS[sc].main:
-            for kind in ("tracking", "errors", "inputs", "path3d", "gains"):
-                assert f"{sc}_{kind}.png" in figs
-    assert all((out / "figures" / f).stat().st_size > 5000 for f in figs)  # not an empty canvas
+def test_t_quantiles_match_printed_tables():
+    # Student-t 97.5 % points as printed in every statistics table (e.g. Abramowitz & Stegun 26.10)
+    for df, t in ((1, 12.706), (2, 4.303), (4, 2.776), (9, 2.262), (19, 2.093), (30, 2.042)):
+        assert t_quantile(0.975, df) == pytest.approx(t, abs=5e-4)
+    assert t_cdf(0.0, 7) == 0.5 and t_cdf(1.2, 3) + t_cdf(-1.2, 3) == pytest.approx(1.0)
+    assert t_quantile(0.025, 9) == pytest.approx(-t_quantile(0.975, 9))
 
 
-def test_quick_tables_are_complete_and_finite(quick):
-    _, out = quick
-    rows = list(csv.DictReader((out / "summary.csv").open()))
-    ctrls = {r["controller"] for r in rows}
-    assert {"smc", "asmc"} <= ctrls
-    assert ALL_WEIGHTS, "the network weights ship with the repo"
-    assert ctrls == set(compare.DEFAULT_CONTROLLERS)  # every one of the six controllers is in the table
-    assert {r["scenario"] for r in rows} == set(QUICK_SCENARIOS)
-    per_cell = 4 * 3 + 4 * 3  # (x, y, z, yaw) × (IAE, ITAE, RMSE) + (U1..U4) × 3 effort metrics
-    assert len(rows) == len(QUICK_SCENARIOS) * len(ctrls) * per_cell
-    for r in rows:
-        assert math.isfinite(float(r["mean"])) and float(r["mean"]) >= 0, r
-        assert r["n_failed"] == "0"
-    md = (out / "lumped.md").read_text()
-    assert "| Axis | Controller | IAE | ITAE | RMSE |" in md  # Table 6.1's layout
-    for c in ctrls:
-        assert compare_tables.LABELS[c] in md
-    summary = (out / "summary.md").read_text()
-    assert "quadlink compare --quick" in summary  # names the command that made it
-    assert "thesis IAE/SMC" in summary and "Winners per scenario" in summary
+def test_paired_interval_by_hand():
+    # d = ln(a/b) = [0.1]*5 + [0.3]*5: mean 0.2, s = 0.1*sqrt(10/9), half = t(0.975, 9)*s/sqrt(10)
+    d = np.array([0.1] * 5 + [0.3] * 5)
+    b = np.linspace(1.0, 2.0, 10)
+    r = paired_log_ratio(b * np.exp(d), b)
+    half = 2.2621571628 * 0.1 * math.sqrt(10 / 9) / math.sqrt(10)
+    assert r.n == 10 and r.method == "t"
+    assert (r.mean, r.lo, r.hi) == pytest.approx((0.2, 0.2 - half, 0.2 + half))
+    assert r.verdict == "higher" and r.ratio == pytest.approx(math.exp(0.2))
+    # three pairs d = 0.1, 0.2, 0.3: half = 4.3027*0.1/sqrt(3) = 0.2484 > 0.2 → the interval holds 0: tie
+    r3 = paired_log_ratio(np.exp([0.1, 0.2, 0.3]), [1.0, 1.0, 1.0])
+    assert r3.lo == pytest.approx(0.2 - 0.24841, abs=1e-5) and r3.verdict == "tie"
+    low = paired_log_ratio([1.0, 2.0, 3.0, 4.0], [2.0, 4.1, 5.9, 8.0])
+    assert low.verdict == "lower" and low.hi < 0
 
 
-def test_quick_beyond_bound_really_exceeds_smc_gain(quick):
-    """The ``beyond-bound`` scenario is checked on flown data: max |Δ_i| > k_SMC,i on some channel."""
-    _, out = quick
-    k = get_preset("digital").k_smc
-    chans = ("x", "y", "z", "phi", "theta", "psi")
-    peaks = {
-        (r["scenario"], r["channel"]): float(r["value"])
-        for r in csv.DictReader((out / "runs.csv").open())
-        if r["metric"] == "dist_peak"
-    }
-    assert max(peaks[("beyond-bound", c)] / k[i] for i, c in enumerate(chans)) > 1.0
-    assert max(peaks[("lumped", c)] / k[i] for i, c in enumerate(chans)) < 1.0
-    assert all(peaks[("nominal", c)] == 0.0 for c in chans)
+def test_tie_rules_one_pair_and_failed_pairs():
+    # deterministic scenario: one exact comparison; below 1 % it is a tie, not a win
+    assert paired_log_ratio([1.005], [1.0], stochastic=False).verdict == "tie"
+    exact = paired_log_ratio([1.02], [1.0], stochastic=False)
+    assert exact.verdict == "higher" and exact.method == "exact" and exact.lo == exact.hi
+    # one seed of a stochastic scenario: no test, no verdict
+    assert paired_log_ratio([1.5], [1.0]).verdict == "untested"
+    # a failed run (NaN) drops its pair; nothing left → n/a
+    r = paired_log_ratio([1.0, math.nan, 1.2], [1.1, 1.0, 1.3])
+    assert r.n == 2
+    assert paired_log_ratio([math.nan], [1.0]).verdict == "n/a"
 
 
-def _result(sc: str, ctrl: str, seed: int, iae: float, ok: bool = True) -> RunResult:
-    spec = RunSpec(sc, ctrl, seed, 10.0)
-    axes = {a: (iae, 10 * iae, iae / 10) for a in ("x", "y", "z", "yaw")}
-    inputs = {u: (iae, iae, iae) for u in ("U1", "U2", "U3", "U4")}
-    return RunResult(spec, ok, "" if ok else "position error above 10 m", 3.0, axes, inputs)
+def test_bootstrap_is_seeded_and_close_to_the_t_interval():
+    rng = np.random.default_rng(3)
+    d = rng.normal(0.1, 0.05, 40)
+    a = mean_ci(d, "bootstrap", seed=7)
+    assert a == mean_ci(d, "bootstrap", seed=7)
+    t = mean_ci(d, "t")
+    assert a[1] == pytest.approx(t[1], abs=0.01) and a[2] == pytest.approx(t[2], abs=0.01)
+    with pytest.raises(ValueError):
+        mean_ci([1.0], "t")
 
 
-def test_aggregation_mean_std_ratio_and_failures_marked():
-    results = [
-        _result("lumped", "smc", 0, 2.0),
-        _result("lumped", "smc", 1, 4.0),
-        _result("lumped", "asmc", 0, 1.0),
-        _result("lumped", "asmc", 1, 1.0),
-        _result("lumped", "abpsmc", 0, 0.5),
-        _result("lumped", "abpsmc", 1, 99.0, ok=False),
+# ----------------------------------------------------------------------------------- fronts
+
+
+def test_pareto_front_and_interpolation():
+    pts = [
+        Point(1, 10, "a"),
+        Point(2, 5, "b"),
+        Point(3, 6, "dominated"),
+        Point(4, 2, "c"),
+        Point(0.5, 20, "d"),
     ]
-    agg = compare_tables.aggregate(results)
-    smc = agg["lumped"]["smc"].axes["x"]["IAE"]
-    assert smc.mean == 3.0 and smc.std == pytest.approx(math.sqrt(2.0)) and (smc.lo, smc.hi) == (2.0, 4.0)
-    cells = agg["lumped"]
-    assert cells["abpsmc"].n_failed == 1 and cells["abpsmc"].axes["x"]["IAE"].n == 1
-    # the failed controller is marked in the tables and cannot win, although its one finished seed is best
-    assert "ABPSMC (1/2 failed)" in compare_tables.tracking_table(cells)
-    assert compare_tables.winners(cells)["tracking"] == "asmc"
-    assert compare_tables.scores(cells)["asmc"]["tracking"] == pytest.approx(1.0 / 3.0)
-    assert "| X | SMC | 1 | 1 | 1 |" in compare_tables.tracking_ratio_table(cells)
-    problems = compare.quick_check(agg, ["lumped"], ["smc", "asmc", "abpsmc", "almsmc"])
-    assert any("abpsmc" in p and "failed" in p for p in problems)
-    assert any("almsmc: no run" in p for p in problems)
-    assert "position error above 10 m" in compare_tables.failures_table(results)
+    front = pareto_front(pts + [Point(math.nan, 1), Point(-1, 1)])
+    assert [p.label for p in front] == ["d", "a", "b", "c"]
+    # log-log linear between (2, 5) and (4, 2): at the geometric mid cost sqrt(8), IAE sqrt(10)
+    assert interp_front(front, math.sqrt(8)) == pytest.approx(math.sqrt(10))
+    assert interp_front(front, 2.0) == pytest.approx(5.0)
+    assert math.isnan(interp_front(front, 5.0)) and math.isnan(interp_front(front, 0.1))  # no extrapolation
 
 
-def test_thesis_ratios_come_from_table_6_1():
-    r = compare_tables.thesis_ratios()
-    assert r["x"]["abpsmc"][0] == pytest.approx(1.5166 / 4.6284)
-    assert r["yaw"]["smc"] == (1.0, 1.0, 1.0)
-    # the thesis's own table supports each of its IAE claims (the effort claim has no numbers)
-    rows = claim_results({})
-    assert [row[2] for row in rows[:-1]] == ["yes"] * (len(rows) - 1)
-    assert rows[-1][2].startswith("figures only")
+def _family(scale: float, seeds: int, noise: float, rng: np.random.Generator) -> tuple[list, dict]:
+    """A synthetic family: IAE = scale * 10 / cost over costs 1..16, per-seed noise."""
+    costs = [1.0, 2.0, 4.0, 8.0, 16.0]
+    per = {}
+    for s in range(seeds):
+        eps = rng.normal(0.0, noise, len(costs))
+        per[s] = pareto_front(
+            [Point(c, scale * 10 / c * math.exp(e), str(c)) for c, e in zip(costs, eps, strict=True)]
+        )
+    mean = pareto_front([Point(c, scale * 10 / c, str(c)) for c in costs])
+    return mean, per
 
 
-def test_divergence_detection():
+def test_front_dominance_on_synthetic_data():
+    rng = np.random.default_rng(0)
+    ma, sa = _family(0.8, 10, 0.02, rng)  # A: 20 % lower IAE at every cost
+    mb, sb = _family(1.0, 10, 0.02, rng)
+    g = compare_fronts("a", "b", ma, mb, sa, sb)
+    assert g is not None and set(g.verdicts) == {"lower"}
+    assert np.allclose(g.ratio, 0.8)
+    assert compare_frontsuite.combine(g) == "lower"
+    # the same fronts within noise of each other: ties
+    mc, sc = _family(1.0, 10, 0.2, rng)
+    md, sd = _family(1.0, 10, 0.2, rng)
+    assert "lower" not in compare_fronts("c", "d", mc, md, sc, sd).verdicts
+    # no overlap in cost: nothing to compare
+    far = [Point(100.0, 1.0), Point(200.0, 0.5)]
+    assert compare_fronts("a", "far", ma, far, sa, {0: far}) is None
+
+
+def test_crossing_fronts_and_lowest_segments():
+    # A is better at low cost, B at high cost: two segments, and "A below B" is a crossing
+    a = [Point(1, 10), Point(10, 5), Point(100, 4)]
+    b = [Point(1, 20), Point(10, 5.5), Point(100, 1)]
+    rng = np.random.default_rng(1)
+
+    def seeds(front: list[Point]) -> dict[int, list[Point]]:
+        return {s: [Point(p.cost, p.iae * math.exp(rng.normal(0, 0.01))) for p in front] for s in range(8)}
+
+    sa, sb = seeds(a), seeds(b)
+    assert compare_frontsuite.combine(compare_fronts("a", "b", a, b, sa, sb)) == "crossing"
+    segs = lowest_segments({"a": a, "b": b}, {"a": sa, "b": sb})
+    assert [s.best for s in segs] == ["a", "b"]
+    assert (
+        segs[0].verdict == "lower"
+        and segs[0].lo == pytest.approx(1.0)
+        and segs[-1].hi == pytest.approx(100.0)
+    )
+
+
+def test_claim_verdicts():
+    assert claim_verdict(["lower", "lower"]) == HOLDS
+    assert claim_verdict(["lower", "tie"]) == OPEN
+    assert claim_verdict(["lower", "higher"]) == FAILS
+    assert claim_verdict(["lower", "crossing"]) == FAILS
+    assert claim_verdict(["lower", "n/a"]) == NA
+    # the thesis's own Table 6.1 supports each of its IAE claims; the effort claim has no numbers
+    assert [c.thesis_support() for c in CLAIMS[:-1]] == ["yes"] * (len(CLAIMS) - 1)
+    assert CLAIMS[-1].thesis_support().startswith("figures only")
+
+
+# ----------------------------------------------------------------------------------- variants
+
+
+def test_variants_take_ceilings_from_physics_not_from_smc():
+    model = NominalModel()
+    p = get_preset("digital")
+    kmax = gain_limits(model, p, 250.0, p.asmc)
+    assert kmax[0] == pytest.approx(9.81 * math.tan(math.radians(35.0)), rel=1e-3)  # tilt authority
+    assert kmax[0] > 3 * p.k_smc[0]  # far above SMC's fixed gain
+    asmc = build(ASMC, 250.0, model)
+    assert [g.k_max for g in asmc.gains] == pytest.approx(
+        [max(k, q.k_min) for k, q in zip(kmax, p.tracking_law, strict=True)]
+    )
+    smc1 = build(SMC, 250.0, model)
+    assert [g.k for g in smc1.gains] == list(p.k_smc)  # level 1 is the preset
+    smc4 = build(Variant("smc", "smc", "k_scale", 4.0, "zero"), 250.0, model)
+    ks = [g.k for g in smc4.gains]
+    assert ks[0] == pytest.approx(kmax[0]) and ks[3] == pytest.approx(kmax[3])  # capped: tilt, T·k/ε ≤ 1
+    smc2 = build(Variant("smc", "smc", "k_scale", 2.0, "zero"), 250.0, model)
+    assert smc2.gains[3].k == pytest.approx(2 * p.k_smc[3])  # below the ceiling: not capped
+    mu = build(Variant("asmc", "asmc", "zeta_scale", 2.0, "table4.3"), 250.0, model)
+    assert [law.mu for law in mu.laws] == list(MU_TABLE_4_3)
+    assert mu.gains[0].zeta2 == pytest.approx(2 * p.tracking_law[0].zeta2)
+    th = build(thesis_variants(("smc",), 30.0, "250Hz")[0], 250.0, model)
+    assert th.limits == (math.inf,) * 4 and th.phi_filter.wn == 30.0  # no input clamp, ω_n 30
+
+
+def test_fronts_variants_and_references():
+    vs = fronts_variants(["smc", "asmc", "se3"], (0.5, 2.0), ("zero", "table4.3"))
+    ids = [v.id for v in vs]
+    assert "smc@k_scale=1/mu=zero" in ids  # the reference level is always flown
+    assert sum(v.family == "se3" for v in vs) == 2  # no μ: flown once per level
+    assert reference_of(vs[-1]).id == "smc@k_scale=1/mu=zero"
+    assert (
+        reference_of(Variant("asmc", "asmc", "zeta_scale", 2.0, "table4.3")).id == "smc@k_scale=1/mu=table4.3"
+    )
+
+
+# ----------------------------------------------------------------------------------- runs
+
+
+def _result(sc: str, v: Variant, seed: int, iae: float, ok: bool = True) -> RunResult:
+    axes = {a: (iae, 10 * iae, iae / 10) for a in ("x", "y", "z", "yaw")}
+    inputs = {u: (2 * iae, iae, 3 * iae) for u in ("U1", "U2", "U3", "U4")}
+    return RunResult(
+        RunSpec(sc, v, seed, 10.0),
+        ok,
+        "" if ok else "crashed: impact 5 m/s",
+        3.0,
+        axes=axes,
+        measured=axes,
+        inputs=inputs,
+    )
+
+
+def test_failed_runs_are_listed_and_never_averaged_in():
+    asmc2 = Variant("asmc", "asmc", "zeta_scale", 2.0, "zero")
+    results = [_result("lumped", SMC, s, 2.0 + 0.1 * s) for s in range(4)]
+    results += [_result("lumped", ASMC, s, 1.0 + 0.1 * s) for s in range(4)]
+    results += [_result("lumped", asmc2, s, 0.5, ok=s != 2) for s in range(4)]
+    results[-2].axes = {a: (1e9, 1e9, 1e9) for a in ("x", "y", "z", "yaw")}  # the failed run's garbage
+    summary = {
+        "header": {"settings": {"mu": ["zero"]}},
+        "scenarios": summarize(results, compare_frontsuite.reference),
+    }
+    e = summary["scenarios"]["lumped"]["variants"]["asmc@zeta_scale=2/mu=zero"]
+    assert e["n_runs"] == 4 and e["n_ok"] == 3 and e["failures"][0]["seed"] == 2
+    assert e["per_seed"]["IAE.x"][2] is None and e["truth"]["x"]["IAE"]["max"] == 0.5
+    assert e["vs_smc"]["IAE.x"]["n_pairs"] == 3
+    good = summary["scenarios"]["lumped"]["variants"]["asmc@zeta_scale=1/mu=zero"]["vs_smc"]["tracking"]
+    assert good["verdict"] == "lower" and good["ci95_ratio"][1] < 1
+    compare_frontsuite.analyse(summary)
+    fr = summary["fronts"]["lumped"]["mu=zero"]["chattering"]
+    assert fr["excluded"] == {"asmc": ["asmc@zeta_scale=2/mu=zero"]}  # a failing level is no operating point
+    assert [p["variant"] for p in fr["fronts"]["asmc"]] == ["asmc@zeta_scale=1/mu=zero"]
+
+
+def test_divergence_detection_on_the_true_state():
     from quadlink.reference import make_reference
 
     ref = make_reference("hover")
-
     out = ControlOutput(
         np.array([10.8, 0, 0, 0]), AttitudeCommand(0.0, 0.0, 0.0, 10.8), {"gains": np.zeros(6)}
     )
@@ -143,7 +261,9 @@ def test_divergence_detection():
                     st[0] = 11.0
                 else:
                     st[6] = 1.5
-            rec.append(0.1 * i, st, ref.sample(0.1 * i), out)
+            measured = st.copy()
+            measured[0] = 0.0  # what the controller saw looks fine: the truth decides
+            rec.append(0.1 * i, measured, ref.sample(0.1 * i), out, truth=st)
         return rec
 
     assert divergence(record(99, "nan")) is None
@@ -152,9 +272,166 @@ def test_divergence_detection():
     assert divergence(record(40, "tilt"))[0].startswith("roll or pitch")
 
 
-def test_a_crashing_run_is_a_failed_result_not_a_crash():
-    r = run_one(RunSpec("nominal", "no-such-controller", 0, 1.0))
-    assert not r.ok and "no-such-controller" in r.reason
+def test_a_run_that_cannot_start_is_a_failed_result():
+    r = run_one(RunSpec("nominal", Variant("x", "no-such-controller"), 0, 1.0))
+    assert not r.ok and "no-such-controller" in r.reason and r.outcome["status"] == "error"
+
+
+def test_noise_is_not_scored_true_state_below_sigma():
+    """In the noise scenario the score is the vehicle's true state: its RMSE is far below the
+    telemetry noise σ (0.02 m), while the measured-state RMSE is the noise itself."""
+    r = run_one(RunSpec("noise", SMC, 0, 4.0))
+    assert r.ok and r.source == "truth"
+    assert r.axes["z"][2] < 0.25 * 0.02 and r.measured["z"][2] == pytest.approx(0.02, rel=0.2)
+
+
+# ----------------------------------------------------------------------------------- end to end
+
+
+@pytest.fixture(scope="module")
+def fronts_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("fronts")
+    argv = [
+        "--suite",
+        "fronts",
+        "--quick",
+        "--families",
+        "smc,asmc",
+        "--scenarios",
+        "lumped,noise",
+        "--duration",
+        "3",
+        "--quiet",
+        "--out",
+        str(out),
+    ]
+    return compare.main(argv), out
+
+
+def test_fronts_quick_end_to_end_and_summary_schema(fronts_run):
+    rc, out = fronts_run
+    assert rc == 0
+    s = json.loads((out / "summary.json").read_text())
+    h = s["header"]
+    assert h["schema"] == compare.SCHEMA and h["suite"] == "fronts"
+    assert len(h["git"]["commit"]) == 40 and h["versions"]["numpy"] == np.__version__
+    assert h["statistics"]["confidence"] == 0.95 and h["runs"] == 4 * 2 * 2  # 4 variants × 2 seeds × 2 scenarios
+    assert set(s["scenarios"]) == {"lumped", "noise"}
+    noise = s["scenarios"]["noise"]
+    assert noise["stochastic"] and noise["seeds"] == [0, 1]
+    for vid, e in noise["variants"].items():
+        assert e["source"] == "truth" and e["n_ok"] == e["n_runs"] == 2, vid
+        for part in ("truth", "measured"):
+            assert all(e[part][a]["RMSE"]["mean"] > 0 for a in ("x", "y", "z", "yaw"))
+        assert all(len(v) == 2 for v in e["per_seed"].values())
+        vs = e["vs_smc"]
+        assert vs["reference"] == "smc@k_scale=1/mu=zero"
+        assert vs["tracking"]["n_pairs"] == 2 and len(vs["tracking"]["ci95_ratio"]) == 2
+    assert set(s["fronts"]["noise"]) == {"mu=zero"}  # only the flown μ choice
+    assert {c["key"] for c in s["claims"]} == {c.key for c in CLAIMS}
+    for f in ("summary.md", "lumped.md", "noise.md", "figures/fronts_noise_mu-zero.png"):
+        assert (out / f).stat().st_size > 500, f
+    text = (out / "summary.md").read_text()
+    assert "RMSE x true / measured" in text and "Command: `quadlink compare --suite fronts --quick" in text
+
+
+def test_render_from_a_committed_run_directory(fronts_run, tmp_path):
+    _, out = fronts_run
+    page = tmp_path / "results.md"
+    page.write_text(
+        "# intro stays\n<!-- generated:fronts-settings -->\nold\n<!-- /generated:fronts-settings -->\n"
+        "discussion stays\n<!-- generated:fronts-noise -->\n<!-- /generated:fronts-noise -->\n"
+    )
+    before = (out / "summary.md").read_text()
+    assert compare.main(["--render", str(out), "--page", str(page), "--no-plots"]) == 0
+    text = page.read_text()
+    assert "old" not in text and "| SMC | k_scale |" in text and "RMSE x true / measured" in text
+    assert text.startswith("# intro stays") and "discussion stays" in text
+    assert (out / "summary.md").read_text() == before  # rendering is a pure function of summary.json
+
+
+def test_thesis_quick_end_to_end(tmp_path):
+    out = tmp_path / "thesis"
+    argv = [
+        "--suite",
+        "thesis",
+        "--quick",
+        "--controllers",
+        "smc,asmc",
+        "--duration",
+        "0.3",
+        "--quiet",
+        "--no-plots",
+        "--out",
+        str(out),
+    ]
+    assert compare.main(argv) == 0
+    s = json.loads((out / "summary.json").read_text())
+    sc = s["scenarios"][compare_thesis.SCENARIO]
+    assert set(sc["variants"]) == {"smc/T=1e-4s", "asmc/T=1e-4s", "smc/250Hz", "asmc/250Hz"}
+    assert sc["variants"]["asmc/250Hz"]["variant"]["law"] == "thesis"
+    assert sc["disturbance_peak"][3] < compare_thesis.ETA
+    assert all(set(c["timings"]) == {"T=1e-4s", "250Hz"} for c in s["claims"])
+    md = (out / "summary.md").read_text()
+    assert "thesis IAE/SMC" in md and "below Table 4.3's η" in md
+
+
+def test_quick_fails_when_a_controller_cannot_be_built(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr("gains.compare_variants.weights_file", lambda *a: None)
+    rc = compare.main(["--suite", "thesis", "--quick", "--quiet", "--out", str(tmp_path)])
+    assert rc == 1 and "--quick needs every controller" in capsys.readouterr().err
+
+
+def test_dry_run_prints_the_plan_and_a_measured_estimate(capsys, tmp_path):
+    argv = [
+        "--suite",
+        "fronts",
+        "--families",
+        "smc",
+        "--scenarios",
+        "lumped",
+        "--seeds",
+        "3",
+        "--levels",
+        "1,2",
+        "--mu",
+        "zero",
+        "--dry-run",
+        "--out",
+        str(tmp_path / "never"),
+    ]
+    assert compare.main(argv) == 0
+    err = capsys.readouterr().err
+    assert "plan: suite fronts, 6 runs" in err and "estimate" in err and "wall on 2 workers" in err
+    assert not (tmp_path / "never").exists()
+
+
+def test_estimate_arithmetic():
+    specs = [RunSpec("lumped", SMC, s, 100.0, 250.0) for s in range(4)]
+    est = compare.estimate(specs, {("smc", 250.0): 1e-4}, 2)
+    assert est["core_s"] == pytest.approx(4 * 25_000 * 1e-4) and est["wall_s"] == pytest.approx(5.0)
+
+
+@pytest.mark.parametrize(
+    "argv, text",
+    [
+        (["--scenarios", "nominal,moon"], "unknown scenario(s) moon"),
+        (["--families", "smc,pid"], "unknown family pid"),
+        (["--suite", "thesis", "--controllers", "smc,pid"], "not in the thesis suite"),
+        (["--suite", "thesis", "--scenarios", "nominal"], "belong to --suite fronts"),
+        (["--mu", "half"], "--mu: unknown half"),
+        (["--params", "/no/such/file.toml"], "--params /no/such/file.toml"),
+    ],
+)
+def test_bad_options_give_one_line_errors(argv, text, capsys, tmp_path):
+    assert compare.main([*argv, "--out", str(tmp_path), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert text in err and len(err.splitlines()) == 1
+
+
+def test_render_of_a_missing_directory_is_a_one_line_error(tmp_path, capsys):
+    assert compare.main(["--render", str(tmp_path / "none")]) == 2
+    assert "cannot read" in capsys.readouterr().err
 
 
 def test_scenarios_stable_names_and_list(capsys):
@@ -172,13 +449,15 @@ def test_scenarios_stable_names_and_list(capsys):
     )
     assert compare.main(["--list"]) == 0
     text = capsys.readouterr().out
-    assert all(n in text for n in SCENARIO_NAMES)
+    assert all(n in text for n in SCENARIO_NAMES) and "zeta_scale" in text
     assert SCENARIOS["nominal"].seeds(5) == [0] and SCENARIOS["lumped"].seeds(3) == [0, 1, 2]
 
 
 def test_vehicle_file_is_the_in_process_vehicle(tmp_path):
     """--mavlink flies exactly the in-process scenario: its TOML reads back to the same dataclasses."""
-    for name in ("mass+30", "wind-5", "noise", "beyond-bound"):
+    from sim_vehicle.params import load_vehicle_file
+
+    for name in ("mass+30", "wind-5", "noise", "beyond-bound", "thesis-lumped"):
         sc = SCENARIOS[name]
         vp, cfg = load_vehicle_file(write_vehicle_file(sc, 2, tmp_path / f"{name}.toml"))
         assert vp == sc.vehicle_params()
@@ -187,91 +466,54 @@ def test_vehicle_file_is_the_in_process_vehicle(tmp_path):
             assert getattr(cfg, k) == v
 
 
-@pytest.mark.parametrize(
-    "argv, text",
-    [
-        (["--scenarios", "nominal,moon"], "unknown scenario(s) moon"),
-        (["--controllers", "smc,pid"], "unknown controller 'pid'"),
-        (["--rate", "333"], "whole multiple"),
-    ],
-)
-def test_bad_options_give_one_line_errors(argv, text, capsys, tmp_path):
-    assert compare.main([*argv, "--out", str(tmp_path), "--quiet"]) == 2
-    err = capsys.readouterr().err.strip()
-    assert text in err and len(err.splitlines()) == 1
-
-
 def test_dask_executor_gives_the_same_numbers_as_processes():
     """The sweep through a local Dask cluster (``distributed.Client(address).get_executor()``) and
     through the default process pool: identical results (the runs are deterministic)."""
     from distributed import LocalCluster
 
-    specs = [RunSpec("lumped", "smc", 1, 3.0), RunSpec("noise", "asmc", 0, 3.0)]
+    specs = [RunSpec("lumped", SMC, 1, 2.0), RunSpec("noise", ASMC, 0, 2.0)]
     with (
         LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster,
         make_executor(dask_address=cluster.scheduler_address) as ex,
     ):
-        via_dask = run_sweep(specs, ex)
+        via_dask = run_sweep(specs, ex, quiet=True)
     with make_executor(jobs=2) as ex:
-        via_pool = run_sweep(specs, ex)
+        via_pool = run_sweep(specs, ex, quiet=True)
     for a, b in zip(via_dask, via_pool, strict=True):
         assert a.ok and b.ok and a.spec == b.spec
-        assert a.axes == b.axes and a.inputs == b.inputs
-
-
-def test_dask_cli_on_a_local_cluster(tmp_path):
-    from distributed import LocalCluster
-
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
-        rc = compare.main(
-            [
-                "--dask",
-                cluster.scheduler_address,
-                "--scenarios",
-                "lumped",
-                "--controllers",
-                "smc",
-                "--duration",
-                "2",
-                "--seeds",
-                "2",
-                "--no-plots",
-                "--quiet",
-                "--out",
-                str(tmp_path),
-            ]
-        )
-    assert rc == 0
-    runs = {(r["seed"], r["mode"]) for r in csv.DictReader((tmp_path / "runs.csv").open())}
-    assert runs == {("0", "in-process"), ("1", "in-process")}
+        assert a.axes == b.axes and a.inputs == b.inputs and a.measured == b.measured
 
 
 def test_dask_unreachable_scheduler_is_a_one_line_error(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr("gains.sweep.DASK_CONNECT_TIMEOUT", "1s")
-    rc = compare.main(
-        [
-            "--dask",
-            "tcp://127.0.0.1:1",
-            "--scenarios",
-            "nominal",
-            "--controllers",
-            "smc",
-            "--duration",
-            "1",
-            "--quiet",
-            "--out",
-            str(tmp_path),
-        ]
-    )
-    assert rc == 2
+    argv = [
+        "--dask",
+        "tcp://127.0.0.1:1",
+        "--scenarios",
+        "nominal",
+        "--families",
+        "smc",
+        "--levels",
+        "1",
+        "--mu",
+        "zero",
+        "--duration",
+        "1",
+        "--quick",
+        "--quiet",
+        "--out",
+        str(tmp_path),
+    ]
+    assert compare.main(argv) == 2
     assert "cannot connect to the Dask scheduler" in capsys.readouterr().err
 
 
-def test_mavlink_run_matches_in_process(tmp_path):
+def test_mavlink_run_matches_in_process():
     """``--mavlink``: a real sim-vehicle --lockstep child per run; undisturbed, the lockstep flight
     gives the in-process numbers (telemetry is float32 on the wire, hence the tolerance)."""
-    spec = RunSpec("nominal", "smc", 0, 6.0)
-    over_mav = run_one(RunSpec(**{**spec.__dict__, "mavlink": True}))
+    v = Variant("smc", "smc")
+    spec = RunSpec("nominal", v, 0, 6.0)
+    over_mav = run_one(RunSpec("nominal", v, 0, 6.0, mavlink=True))
     local = run_one(spec)
     assert over_mav.ok and local.ok, (over_mav.reason, local.reason)
     for axis in ("z", "yaw"):
@@ -280,16 +522,8 @@ def test_mavlink_run_matches_in_process(tmp_path):
     assert all(math.isnan(v) for v in over_mav.dist_peak)  # not visible over the wire
 
 
-def test_results_page_blocks_are_regenerated_text_outside_kept(tmp_path):
-    page = tmp_path / "results.md"
-    page.write_text(
-        "# hand-written intro\n<!-- generated:winners -->\nold\n<!-- /generated:winners -->\n"
-        "discussion stays\n<!-- generated:claims -->\n<!-- /generated:claims -->\n"
+def test_cells_group_by_scenario_and_variant():
+    cells = make_cells(
+        [_result("lumped", SMC, 0, 1.0), _result("lumped", SMC, 1, 2.0), _result("nominal", SMC, 0, 1.0)]
     )
-    agg = compare_tables.aggregate([_result("lumped", "smc", 0, 2.0), _result("lumped", "asmc", 0, 1.0)])
-    missing = compare.update_page(page, compare.page_blocks(agg, "Command: `x`"))
-    text = page.read_text()
-    assert "old" not in text and "| lumped | ASMC (0.5) |" in text
-    assert text.startswith("# hand-written intro") and "discussion stays" in text
-    assert "Thesis claim" in text
-    assert set(missing) == {"command", "findings", "thesis-lumped"}
+    assert set(cells) == {"lumped", "nominal"} and cells["lumped"][SMC.id].seeds == [0, 1]
