@@ -1,24 +1,32 @@
-"""``quadlink bench``: every speed figure of the project, each against a baseline measured in the same run.
+"""``quadlink bench``: every speed figure of the project as a ratio to a baseline measured in the same run.
 
-    quadlink bench [--quick] [--json FILE] [--md FILE] [--train-samples N] [--skip physics,nets,mavlink,train]
+    quadlink bench [--quick] [--json FILE] [--md FILE] [--train-samples N] [--seconds S]
+                   [--skip physics,mavlink,inprocess,controllers,train]
 
-* physics: RK4 steps per second at dt = 1e-4 s of the numba kernel vs the same model in plain
-  Python (``sim_vehicle.bench.bench_physics``);
-* controllers: one ``CascadeController.update`` [µs] for each controller, and the six network
-  gains evaluated with numpy (flight side) vs the same networks in torch (``gains.bench_nets``);
-* MAVLink loop: a ``quadlink demo`` flight (sim-vehicle ``--lockstep`` child, real UDP on
-  127.0.0.1, ASMC) — lockstep control cycles per second and round-trip latency percentiles
-  (setpoint sent → fresh ATTITUDE + LOCAL_POSITION_NED parsed), read from the flight's own
-  ``.tlog`` stamps — vs raw pymavlink pack + parse of the same four messages in one process, the
-  floor for this stack;
-* training: seconds per BP and per LM epoch on ``--train-samples`` samples (default 700,000 =
-  the 70 % training split of the 1,000,000-sample dataset): the x channel's split of
-  ``gains/data/dataset.npz`` when ``quadlink train`` has written it, else a synthetic (e, ė) → k
-  regression of the same shape (an epoch's cost depends on the sample count and the network, not
-  on the values); LM's epoch against BP's.
+Rows (each: the figure, its baseline measured now, their ratio, the target and met/missed):
 
-Torch parts are skipped with a notice when torch is not installed, network parts when the shipped
-weights are missing.  ``--md`` writes the printed report with the date and the machine.
+* **lockstep flight** — a ``quadlink demo`` flight of the thesis trajectory (SMC, 250 Hz, lockstep
+  ``sim-vehicle`` child, real UDP on 127.0.0.1, flight log and ``.tlog`` on): the fly's wall time
+  for 100 s of flight (``--quick``: 10 s, scaled ×10) and its cycles per second (from the
+  ``.tlog`` stamps of the flight phase), against a **Python UDP ping-pong** of the same messages
+  between two processes (SET_ACTUATOR_CONTROL_TARGET up; ATTITUDE, ATTITUDE_QUATERNION,
+  LOCAL_POSITION_NED down, packed and parsed with pymavlink) — the floor of a two-process Python
+  lockstep loop;
+* **lockstep loop / raw** — the same flight's cycles per second against **raw pymavlink pack +
+  parse** of those messages in one process, no sockets (the floor of this stack);
+* **in-process run** — a 100 s thesis run per controller (``quadlink.loop.run`` on the in-process
+  plant port, one core; ``--quick``: 10 s, scaled) against the **physics alone** (the same
+  ``Vehicle.step`` calls with a constant hover command);
+* **controller step** — one ``update`` per controller [µs] against **six networks evaluated in one
+  batched numpy call** (the shipped BP weights stacked over the channels);
+* **training epoch** — seconds per BP and per LM epoch of ``gains.bp``/``gains.lm`` on
+  ``--train-samples`` samples, against an **analytic-Jacobian LM epoch** in numpy on the same data
+  (a 2-16-1 tanh network, 65 parameters: J in closed form, JᵀJ, one Cholesky solve and one trial
+  evaluation) — the anchor;
+* **physics** — the numba RK4 kernel against the same code in plain Python (``sim_vehicle.bench``).
+
+Figures from a loaded machine are indicative; the ratios are steadier than the absolute numbers.
+``--md`` writes the report (with the commit, versions, machine and load) as Markdown.
 """
 
 from __future__ import annotations
@@ -27,23 +35,55 @@ import argparse
 import importlib.util
 import io
 import json
+import multiprocessing as mp
 import os
-import platform
 import shlex
+import socket
 import struct
 import sys
 import tempfile
 import time
-from datetime import UTC, datetime
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from gains.compare_provenance import header_line, provenance
+
 os.environ.setdefault("MAVLINK20", "1")
 
-PARTS: tuple[str, ...] = ("physics", "nets", "mavlink", "train")
+PARTS: tuple[str, ...] = ("physics", "mavlink", "inprocess", "controllers", "train")
 TRAIN_SPLIT = 700_000
+#: Flight seconds the lockstep and in-process rows are stated for (the issue's 100 s thesis run).
+FLIGHT_S = 100.0
+CONTROL_RATE = 250.0
+#: Targets.
+TARGET_FLIGHT_WALL_S = 8.0
+TARGET_LOOP_OVER_RAW = 0.3
+TARGET_INPROCESS_SMC_S = 1.2
+TARGET_INPROCESS_S = 1.6
+TARGET_STEP_SMC_US = 20.0
+TARGET_STEP_NN_US = 35.0
+TARGET_TRAIN_MIN = 30.0
+
+
+@dataclass
+class Row:
+    """One line of the report: ``value`` [unit] against ``baseline`` [baseline_unit], their ratio
+    (value / baseline), the target and whether it is met (None: no target checked here)."""
+
+    part: str
+    name: str
+    value: float
+    unit: str
+    baseline_name: str = ""
+    baseline: float = float("nan")
+    baseline_unit: str = ""
+    ratio: float = float("nan")
+    target: str = ""
+    met: bool | None = None
+    note: str = ""
 
 
 def _percentiles(x: np.ndarray) -> dict[str, float]:
@@ -82,7 +122,7 @@ def loop_stats(messages: list[tuple[float, Any]], companion_compid: int = 191) -
 
     Round trip of a setpoint: from its send stamp to the first moment after it when both an
     ATTITUDE and a LOCAL_POSITION_NED with a ``time_boot_ms`` later than the previous observation's
-    have been parsed (what ``MavlinkPort.observe`` waits for).
+    have been parsed (what the companion's port waits for).
     """
     rtt: list[float] = []
     sends: list[float] = []
@@ -118,29 +158,42 @@ def loop_stats(messages: list[tuple[float, Any]], companion_compid: int = 191) -
     }
 
 
+def _encoders() -> tuple[Any, Any, Any]:
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    comp = mavlink.MAVLink(None, srcSystem=1, srcComponent=191)
+    veh = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    return mavlink, comp, veh
+
+
+_CONTROLS = [0.01, -0.02, 0.0, 0.55, 0.0, 0.0, 0.0, 0.0]
+
+
+def _uplink(comp: Any, k: int) -> bytes:
+    return bytes(comp.set_actuator_control_target_encode(k * 4000, 0, 1, 1, _CONTROLS).pack(comp))
+
+
+def _downlink(veh: Any, k: int) -> bytes:
+    ms = k * 4
+    return bytes(
+        veh.attitude_encode(ms, 0.01, -0.02, 0.3, 0.001, 0.002, 0.003).pack(veh)
+        + veh.attitude_quaternion_encode(ms, 0.99, 0.01, 0.01, 0.1, 0.001, 0.002, 0.003, [0, 0, 0, 0]).pack(
+            veh
+        )
+        + veh.local_position_ned_encode(ms, 1.0, -2.0, -2.0, 0.1, 0.2, -0.01).pack(veh)
+    )
+
+
 def raw_pack_parse(cycles: int) -> dict[str, Any]:
     """The floor: one cycle = pack SET_ACTUATOR_CONTROL_TARGET (companion) and parse it (vehicle),
     pack ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED (vehicle) and parse them (companion);
     pymavlink, MAVLink 2, one process, no sockets.  Returns cycles/s (best of 3) and the per-cycle
     time percentiles."""
-    from pymavlink.dialects.v20 import common as mavlink
-
-    comp = mavlink.MAVLink(None, srcSystem=1, srcComponent=191)
-    veh = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
-    controls = [0.01, -0.02, 0.0, 0.55, 0.0, 0.0, 0.0, 0.0]
+    _, comp, veh = _encoders()
 
     def cycle(k: int) -> None:
-        up = comp.set_actuator_control_target_encode(k * 4000, 0, 1, 1, controls).pack(comp)
-        veh.parse_buffer(up)
-        ms = k * 4
-        down = (
-            veh.attitude_encode(ms, 0.01, -0.02, 0.3, 0.001, 0.002, 0.003).pack(veh)
-            + veh.attitude_quaternion_encode(
-                ms, 0.99, 0.01, 0.01, 0.1, 0.001, 0.002, 0.003, [0, 0, 0, 0]
-            ).pack(veh)
-            + veh.local_position_ned_encode(ms, 1.0, -2.0, -2.0, 0.1, 0.2, -0.01).pack(veh)
-        )
-        comp.parse_buffer(down)
+        veh.parse_buffer(_uplink(comp, k))
+        comp.parse_buffer(_downlink(veh, k))
 
     per = np.empty(cycles)
     best = 0.0
@@ -154,106 +207,471 @@ def raw_pack_parse(cycles: int) -> dict[str, Any]:
     return {"cycles_per_s": best, "cycle_us": {k: v * 1e6 for k, v in _percentiles(per).items()}}
 
 
+def _pong(conn: Any) -> None:
+    """The ping-pong's vehicle side (a child process): parse each setpoint, answer with telemetry."""
+    _, _, veh = _encoders()
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    conn.send(sock.getsockname()[1])
+    k = 0
+    while True:
+        data, addr = sock.recvfrom(4096)
+        if data == b"STOP":
+            break
+        veh.parse_buffer(data)
+        k += 1
+        sock.sendto(_downlink(veh, k), addr)
+    sock.close()
+
+
+def udp_ping_pong(cycles: int) -> dict[str, Any]:
+    """Two Python processes exchanging the lockstep messages over UDP on 127.0.0.1 (one setpoint up,
+    one telemetry datagram down per cycle, both packed and parsed with pymavlink): cycles/s."""
+    _, comp, _ = _encoders()
+    ctx = mp.get_context("spawn")
+    parent, child = ctx.Pipe()
+    proc = ctx.Process(target=_pong, args=(child,), daemon=True)
+    proc.start()
+    try:
+        if not parent.poll(30.0):
+            raise RuntimeError("ping-pong responder did not start")
+        port = parent.recv()
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.settimeout(5.0)
+        addr = ("127.0.0.1", port)
+        for k in range(50):  # warm-up
+            sock.sendto(_uplink(comp, k), addr)
+            comp.parse_buffer(sock.recv(4096))
+        t0 = time.perf_counter()
+        for k in range(cycles):
+            sock.sendto(_uplink(comp, k), addr)
+            comp.parse_buffer(sock.recv(4096))
+        rate = cycles / (time.perf_counter() - t0)
+        sock.sendto(b"STOP", addr)
+        sock.close()
+    finally:
+        proc.join(5.0)
+        if proc.is_alive():
+            proc.terminate()
+            proc.join(5.0)
+    return {"cycles_per_s": rate, "cycles": cycles}
+
+
 def bench_mavlink(seconds: float) -> dict[str, Any]:
-    """A ``quadlink demo`` flight of ``seconds`` (ASMC, lockstep, 250 Hz) and the raw floor."""
+    """A ``quadlink demo`` flight of ``seconds`` (SMC, lockstep, 250 Hz, logs and .tlog on), the
+    UDP ping-pong and the raw floor."""
     from gains.sweep import demo_args
     from quadlink.demo import demo
 
     with tempfile.TemporaryDirectory(prefix="quadlink-bench-") as tmp:
-        args = demo_args("asmc", seconds, 250.0, "digital", tmp, ["--quiet"])
+        args = demo_args("smc", seconds, CONTROL_RATE, "digital", tmp, ["--quiet"])
         result = demo(args, out=io.StringIO())
         if result.exit_code != 0:
             raise RuntimeError(f"MAVLink flight failed: {result.message}")
         stats = loop_stats(read_tlog(Path(tmp) / "flight.tlog"))
-    floor = raw_pack_parse(min(stats["cycles"], 5000))
+    n = min(stats["cycles"], 5000)
     stats.update(
         flight_seconds=seconds,
-        controller="asmc",
-        raw=floor,
-        cycles_ratio=stats["cycles_per_s"] / floor["cycles_per_s"],
-        rtt_over_raw_p50=stats["rtt_us"]["p50"] / floor["cycle_us"]["p50"],
+        controller="smc",
+        fly_wall_s=result.wall_time,
+        raw=raw_pack_parse(n),
+        ping_pong=udp_ping_pong(n),
     )
     return stats
+
+
+def mavlink_rows(m: dict[str, Any]) -> list[Row]:
+    scale = FLIGHT_S / m["flight_seconds"]
+    wall = m["fly_wall_s"] * scale
+    pp, raw = m["ping_pong"]["cycles_per_s"], m["raw"]["cycles_per_s"]
+    cycles = FLIGHT_S * CONTROL_RATE  # control cycles of the stated flight
+    note = "" if scale == 1 else f"{m['flight_seconds']:g} s flight, scaled ×{scale:g}"
+    return [
+        Row(
+            "mavlink",
+            f"lockstep flight {FLIGHT_S:g} s, SMC {CONTROL_RATE:g} Hz, logs on: wall",
+            wall,
+            "s",
+            f"UDP ping-pong, {cycles:,.0f} cycles",
+            cycles / pp,
+            "s",
+            wall / (cycles / pp),
+            f"≤ {TARGET_FLIGHT_WALL_S:g} s wall (≥ {cycles / TARGET_FLIGHT_WALL_S:,.0f} cycles/s)",
+            wall <= TARGET_FLIGHT_WALL_S,
+            note,
+        ),
+        Row(
+            "mavlink",
+            "lockstep loop (same flight)",
+            m["cycles_per_s"],
+            "cycles/s",
+            "raw pymavlink pack + parse",
+            raw,
+            "cycles/s",
+            m["cycles_per_s"] / raw,
+            f"loop/raw ≥ {TARGET_LOOP_OVER_RAW:g}",
+            m["cycles_per_s"] / raw >= TARGET_LOOP_OVER_RAW,
+            f"round trip p50 {m['rtt_us']['p50']:.0f} µs, p99 {m['rtt_us']['p99']:.0f} µs",
+        ),
+    ]
+
+
+# ----------------------------------------------------------------------------- in-process runs
+
+
+def physics_alone(seconds: float) -> float:
+    """Wall seconds of ``seconds`` of the nominal vehicle's physics in 4 ms ``Vehicle.step`` calls
+    with a constant hover command (what an in-process run costs without any controller)."""
+    from quadlink.model import NominalModel
+    from sim_vehicle.dynamics import Vehicle
+    from sim_vehicle.params import SimConfig, VehicleParams
+
+    v = Vehicle(VehicleParams(), SimConfig())
+    u = np.array([NominalModel().hover_thrust, 0.0, 0.0, 0.0])
+    v.step(u, 1.0 / CONTROL_RATE)  # JIT / cache warm-up
+    v = Vehicle(VehicleParams(), SimConfig())
+    n = int(round(seconds * CONTROL_RATE))
+    t0 = time.perf_counter()
+    for _ in range(n):
+        v.step(u, 1.0 / CONTROL_RATE)
+    return time.perf_counter() - t0
+
+
+def controllers() -> list[str]:
+    """Every registered controller that can be built here (networks need their weights)."""
+    from gains.compare_variants import Variant, buildable
+    from quadlink.control import controller_names
+
+    ok, _ = buildable([Variant(c, c) for c in controller_names()], CONTROL_RATE)
+    return [v.controller for v in ok]
+
+
+def bench_inprocess(seconds: float) -> dict[str, Any]:
+    """Wall seconds of a ``seconds`` in-process thesis run (nominal scenario) per controller, and of
+    the physics alone."""
+    from gains.compare_variants import Variant
+    from gains.scenarios import SCENARIOS
+    from gains.sweep import RunSpec, _fly_inprocess
+
+    sc = SCENARIOS["nominal"]
+    out: dict[str, Any] = {"flight_seconds": seconds, "physics_s": physics_alone(seconds), "run_s": {}}
+    for c in controllers():
+        spec = RunSpec("nominal", Variant(c, c), 0, seconds, CONTROL_RATE)
+        _fly_inprocess(RunSpec("nominal", Variant(c, c), 0, 0.1, CONTROL_RATE), sc)  # warm-up
+        t0 = time.perf_counter()
+        _fly_inprocess(spec, sc)
+        out["run_s"][c] = time.perf_counter() - t0
+    return out
+
+
+def inprocess_rows(r: dict[str, Any]) -> list[Row]:
+    scale = FLIGHT_S / r["flight_seconds"]
+    phys = r["physics_s"] * scale
+    note = "" if scale == 1 else f"{r['flight_seconds']:g} s run, scaled ×{scale:g}"
+    rows = []
+    for c, s in r["run_s"].items():
+        wall = s * scale
+        target = TARGET_INPROCESS_SMC_S if c == "smc" else TARGET_INPROCESS_S
+        rows.append(
+            Row(
+                "inprocess",
+                f"in-process {FLIGHT_S:g} s run, {c}",
+                wall,
+                "s",
+                "physics alone",
+                phys,
+                "s",
+                wall / phys,
+                f"≤ {target:g} s",
+                wall <= target,
+                note,
+            )
+        )
+    return rows
+
+
+# ----------------------------------------------------------------------------- controller step
+
+
+def _time_us(fn: Any, repeat: int) -> float:
+    fn()  # warm-up
+    best = float("inf")
+    for _ in range(3):
+        t0 = time.perf_counter()
+        for _ in range(repeat):
+            fn()
+        best = min(best, (time.perf_counter() - t0) / repeat)
+    return best * 1e6
+
+
+def batched_bp(e: np.ndarray, edot: np.ndarray) -> Any:
+    """A function evaluating the six channels' BP networks (2-16-16-1, shipped weights) at (e_i, ė_i)
+    in one batched numpy computation: weights stacked over the channel axis, clip and normalise,
+    the layers by ``np.matmul``, scale back and clamp to [k_min, k_max] — the same result as the six
+    ``NetworkGain.update`` calls (tested), the baseline of the controller-step row."""
+    from quadlink.control.networks import MLP, load_networks
+
+    nets = load_networks("bp")
+    mlps = [net for net, _ in nets.values()]
+    if not all(isinstance(n, MLP) for n in mlps):
+        raise ValueError("bp.npz has a channel that is not an MLP")
+    W = [np.stack([np.asarray(n.weights[i], dtype=float) for n in mlps]) for i in range(len(mlps[0].weights))]
+    b = [np.stack([np.asarray(n.biases[i], dtype=float) for n in mlps])[..., None] for i in range(len(W))]
+    norms = [norm for _, norm in nets.values()]
+    lo = np.array([n.in_lo for n in norms], dtype=float)[..., None]
+    hi = np.array([n.in_hi for n in norms], dtype=float)[..., None]
+    olo, ohi = (np.array([getattr(n, a) for n in norms], dtype=float) for a in ("out_lo", "out_hi"))
+    kmin, kmax = (np.array([getattr(n, a) for n in norms], dtype=float) for a in ("k_min", "k_max"))
+    x = np.stack([np.asarray(e, dtype=float), np.asarray(edot, dtype=float)], axis=1)[..., None]  # (6, 2, 1)
+
+    def evaluate() -> np.ndarray:
+        h = 2.0 * (np.clip(x, lo, hi) - lo) / (hi - lo) - 1.0
+        for i in range(len(W) - 1):
+            h = np.tanh(W[i] @ h + b[i])
+        y = (W[-1] @ h + b[-1])[:, 0, 0]
+        return np.clip(olo + (y + 1.0) * 0.5 * (ohi - olo), kmin, kmax)
+
+    return evaluate
+
+
+def batched_nets_us(repeat: int) -> float:
+    """[µs] per call of :func:`batched_bp`."""
+    return _time_us(batched_bp(np.full(6, 0.05), np.full(6, -0.1)), repeat)
+
+
+def bench_controllers(repeat: int) -> dict[str, Any]:
+    """One ``update`` [µs] per controller at a mid-circle state, and the batched-nets baseline."""
+    from gains.compare_variants import Variant, build
+    from quadlink.reference import make_reference
+
+    r = make_reference("thesis").sample(30.0)
+    state = np.zeros(12)
+    state[[0, 2, 4]] = np.asarray(r.pos) + 0.05
+    out: dict[str, Any] = {"step_us": {}}
+    for c in controllers():
+        ctrl = build(Variant(c, c), CONTROL_RATE)
+        t = [30.0]
+
+        def step(ctrl: Any = ctrl, t: list[float] = t) -> None:
+            t[0] += 1.0 / CONTROL_RATE
+            ctrl.update(t[0], state, r)
+
+        out["step_us"][c] = _time_us(step, repeat)
+    try:
+        out["batched_nets_us"] = batched_nets_us(repeat)
+    except (ValueError, OSError) as exc:
+        out["batched_nets_us"] = float("nan")
+        out["batched_nets_note"] = str(exc).splitlines()[0]
+    return out
+
+
+def controller_rows(r: dict[str, Any]) -> list[Row]:
+    base = r["batched_nets_us"]
+    rows = []
+    for c, us in r["step_us"].items():
+        target = TARGET_STEP_SMC_US if c in ("smc", "asmc") else TARGET_STEP_NN_US
+        rows.append(
+            Row(
+                "controllers",
+                f"controller step, {c}",
+                us,
+                "µs",
+                "6 batched nets (numpy)",
+                base,
+                "µs",
+                us / base,
+                f"≤ {target:g} µs",
+                us <= target,
+                r.get("batched_nets_note", ""),
+            )
+        )
+    return rows
+
+
+# ----------------------------------------------------------------------------- training
+
+
+def lm_jacobian(X: np.ndarray, W0: np.ndarray, b0: np.ndarray, W1: np.ndarray) -> np.ndarray:
+    """Closed-form Jacobian (N × (4H+1)) of a 2-H-1 tanh network's output with respect to its
+    parameters, ordered W0 (row-major), b0, W1, b1."""
+    hidden = len(b0)
+    h = np.tanh(X @ W0.T + b0)  # (N, H)
+    g = (1.0 - h * h) * W1  # ∂out/∂(pre-activation), (N, H)
+    J = np.empty((len(X), 4 * hidden + 1))
+    J[:, 0 : 2 * hidden : 2] = g * X[:, :1]  # ∂/∂W0[:, 0]
+    J[:, 1 : 2 * hidden : 2] = g * X[:, 1:2]  # ∂/∂W0[:, 1]
+    J[:, 2 * hidden : 3 * hidden] = g  # ∂/∂b0
+    J[:, 3 * hidden : 4 * hidden] = h  # ∂/∂W1
+    J[:, 4 * hidden] = 1.0  # ∂/∂b1
+    return J
+
+
+def lm_anchor_epoch(X: np.ndarray, y: np.ndarray, hidden: int = 16, seed: int = 0) -> float:
+    """Seconds of one analytic-Jacobian Levenberg–Marquardt epoch of a 2-H-1 tanh network in numpy:
+    forward pass, the Jacobian in closed form (:func:`lm_jacobian`), JᵀJ and Jᵀe, one Cholesky solve
+    of (JᵀJ + μI)δ = Jᵀe and one trial evaluation.  The anchor the project's trainer is measured by."""
+    rng = np.random.default_rng(seed)
+    W0, b0 = rng.normal(0, 0.5, (hidden, 2)), np.zeros(hidden)
+    W1, b1 = rng.normal(0, 0.5, hidden), 0.0
+    t0 = time.perf_counter()
+    e = np.tanh(X @ W0.T + b0) @ W1 + b1 - y
+    J = lm_jacobian(X, W0, b0, W1)
+    A = J.T @ J
+    L = np.linalg.cholesky(A + 1e-3 * np.eye(A.shape[0]))
+    delta = np.linalg.solve(L.T, np.linalg.solve(L, J.T @ e))
+    W0t = W0 - delta[: 2 * hidden].reshape(hidden, 2)
+    b0t = b0 - delta[2 * hidden : 3 * hidden]
+    W1t = W1 - delta[3 * hidden : 4 * hidden]
+    _ = np.tanh(X @ W0t.T + b0t) @ W1t + (b1 - delta[-1]) - y  # trial evaluation
+    return time.perf_counter() - t0
+
+
+#: The training data set ``quadlink train`` writes (not in git); its x-channel training split is
+#: timed when it is there, otherwise a synthetic regression of the same shape.
+DATASET = Path(__file__).resolve().parent / "data" / "dataset.npz"
+
+
+def _training_data(n: int) -> tuple[np.ndarray, np.ndarray, str]:
+    if DATASET.is_file():
+        from gains.dataset import load
+        from gains.fit import fit_normalisation
+
+        cd = load(DATASET).channels["x"]
+        if len(cd.y_train) >= n:
+            norm = fit_normalisation(cd)
+            return norm.inputs(cd.X_train[:n]), norm.targets(cd.y_train[:n]), "dataset.npz, channel x"
+    rng = np.random.default_rng(0)
+    X = rng.uniform(-1, 1, size=(n, 2))
+    y = np.tanh(2 * X[:, 0]) * np.cos(X[:, 1]) + 0.1 * rng.standard_normal(n)
+    return X, y, "synthetic (e, ė) → k regression of the training split's shape"
+
+
+def bench_train(n: int) -> dict[str, Any]:
+    """Seconds per BP and LM epoch (the project's trainers, one thread) and per anchor epoch."""
+    import torch
+
+    from gains.bp import BPConfig, train_bp
+    from gains.lm import LMConfig, train_lm
+
+    torch.set_num_threads(1)
+    X, y, what = _training_data(n)
+    Xv, yv = X[: max(n // 5, 10)], y[: max(n // 5, 10)]
+    res: dict[str, Any] = {"n_train": n, "data": what}
+    _, log = train_bp(X, y, Xv, yv, BPConfig(max_epochs=2, max_fail=100), seed=0)
+    res["bp_epoch_s"] = log.seconds / max(log.epochs, 1)
+    _, log = train_lm(X, y, Xv, yv, LMConfig(max_epochs=3, max_fail=100), seed=0)
+    res["lm_epoch_s"] = log.seconds / max(log.epochs, 1)
+    lm_anchor_epoch(X[:1000], y[:1000])  # warm-up (BLAS)
+    res["anchor_epoch_s"] = min(lm_anchor_epoch(X, y) for _ in range(2))
+    res["training_report"] = training_report_minutes()
+    return res
+
+
+def training_report_minutes() -> float | None:
+    """Total wall minutes of the last full ``quadlink train`` run, when its report records it."""
+    for d in (
+        Path(__file__).resolve().parents[1] / "quadlink" / "control" / "weights",
+        Path(__file__).resolve().parent / "weights",
+    ):
+        for f in sorted(d.glob("**/report.json")):
+            try:
+                rep = json.loads(f.read_text())
+            except (OSError, ValueError):
+                continue
+            for key in ("wall_s", "total_wall_s", "seconds"):
+                if isinstance(rep.get(key), (int, float)):
+                    return float(rep[key]) / 60.0
+    return None
+
+
+def train_rows(r: dict[str, Any]) -> list[Row]:
+    a = r["anchor_epoch_s"]
+    mins = r.get("training_report")
+    rows = [
+        Row(
+            "train",
+            f"BP epoch on {r['n_train']:,} samples",
+            r["bp_epoch_s"],
+            "s",
+            "analytic-J LM epoch (numpy)",
+            a,
+            "s",
+            r["bp_epoch_s"] / a,
+            note=r["data"],
+        ),
+        Row(
+            "train",
+            f"LM epoch on {r['n_train']:,} samples",
+            r["lm_epoch_s"],
+            "s",
+            "analytic-J LM epoch (numpy)",
+            a,
+            "s",
+            r["lm_epoch_s"] / a,
+        ),
+    ]
+    rows.append(
+        Row(
+            "train",
+            "quadlink train --method all, thesis settings",
+            mins if mins else float("nan"),
+            "min",
+            target=f"≤ {TARGET_TRAIN_MIN:g} min",
+            met=None if mins is None else mins <= TARGET_TRAIN_MIN,
+            note="" if mins is not None else "no training report with a wall time: not measured",
+        )
+    )
+    return rows
+
+
+# ----------------------------------------------------------------------------- physics
+
+
+def physics_rows(p: dict[str, Any]) -> list[Row]:
+    return [
+        Row(
+            "physics",
+            "physics RK4 steps/s (numba kernel)",
+            p["compiled_steps_per_s"],
+            "steps/s",
+            "same code in plain Python",
+            p["python_steps_per_s"],
+            "steps/s",
+            p["speedup"],
+            "real-time factor ≥ 50",
+            p["realtime_factor"] >= 50,
+            f"real-time factor {p['realtime_factor']:.0f}",
+        ),
+    ]
 
 
 # ----------------------------------------------------------------------------- report
 
 
-def _machine() -> dict[str, Any]:
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
-    return {
-        "cpu": cpu,
-        "cores": os.cpu_count(),
-        "system": f"{platform.system()} {platform.release()}",
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "loadavg_1_5_15": [round(x, 2) for x in load],
-    }
+def _num(v: float, unit: str) -> str:
+    if v != v:  # NaN
+        return "—"
+    if unit in ("cycles/s", "steps/s"):
+        return f"{v:,.0f} {unit}"
+    return f"{v:.3g} {unit}"
 
 
-def format_report(r: dict[str, Any]) -> str:
-    lines = []
-    p = r.get("physics")
-    lines.append("physics (RK4, dt 1e-4 s, all disturbances on)")
-    if isinstance(p, dict):
-        lines += [
-            f"  numba kernel        {p['compiled_steps_per_s']:14,.0f} steps/s  "
-            f"({p['us_per_step']:.2f} µs/step, "
-            f"real-time factor {p['realtime_factor']:.0f}x)",
-            f"  plain-Python RK4    {p['python_steps_per_s']:14,.0f} steps/s",
-            f"  ratio               {p['speedup']:14.1f} x",
-        ]
-    else:
-        lines.append(f"  {p}")
-    n = r.get("nets")
-    lines.append("controllers (one CascadeController.update; network gains numpy vs torch)")
-    if isinstance(n, dict):
-        for name, us in n["controller_step_us"].items():
-            lines.append(f"  {name:<16} step {us:8.1f} µs")
-        for m in n["gain_eval_us"]:
-            lines.append(
-                f"  6 {m.upper():<3} gains      numpy {n['gain_eval_us'][m]:8.1f} µs   "
-                f"torch {n['torch_eval_us'][m]:8.1f} µs"
-                f"   torch/numpy {n['torch_over_numpy'][m]:6.2f} x"
-            )
-    else:
-        lines.append(f"  {n}")
-    m = r.get("mavlink")
-    lines.append("MAVLink loop (lockstep sim-vehicle child, UDP 127.0.0.1, ASMC at 250 Hz)")
-    if isinstance(m, dict):
-        rt, raw = m["rtt_us"], m["raw"]
-        lines += [
-            f"  lockstep loop       {m['cycles_per_s']:10,.0f} cycles/s over {m['cycles']} cycles "
-            f"({m['cycles_per_s'] * 0.004:.1f}x real time)",
-            f"  round trip          p50 {rt['p50']:7.0f} µs   p90 {rt['p90']:7.0f} µs   "
-            f"p99 {rt['p99']:7.0f} µs",
-            f"  raw pack+parse      {raw['cycles_per_s']:10,.0f} cycles/s, "
-            f"p50 {raw['cycle_us']['p50']:.0f} µs per cycle",
-            f"  ratio               loop/raw cycles {m['cycles_ratio']:.3f}; round trip p50 / raw cycle "
-            f"{m['rtt_over_raw_p50']:.1f} x",
-        ]
-    else:
-        lines.append(f"  {m}")
-    t = r.get("train")
-    lines.append("training (one thread)")
-    if isinstance(t, dict):
-        lines += [
-            f"  samples             {t['n_train']:,} ({t['data']})",
-            f"  BP epoch            {t['bp_epoch_s']:8.3f} s",
-            f"  LM epoch            {t['lm_epoch_s']:8.3f} s   ({t['lm_solves_per_epoch']:.1f} solves/epoch)",
-            f"  ratio               LM/BP {t['lm_over_bp']:.2f} x",
-        ]
-    else:
-        lines.append(f"  {t}")
-    return "\n".join(lines)
+def format_rows(rows: list[Row], markdown: bool = False) -> str:
+    """The rows as a text (or Markdown) table: figure, measured, baseline, ratio, target, met, note."""
+    head = ["figure", "measured", "baseline (same run)", "ratio", "target", "met", "note"]
+    body = []
+    for r in rows:
+        met = "—" if r.met is None else ("met" if r.met else "MISSED")
+        base = f"{r.baseline_name}: {_num(r.baseline, r.baseline_unit)}" if r.baseline_name else "—"
+        ratio = "—" if r.ratio != r.ratio else f"{r.ratio:.3g}"
+        body.append([r.name, _num(r.value, r.unit), base, ratio, r.target or "—", met, r.note])
+    if markdown:
+        lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        lines += ["| " + " | ".join(c.replace("|", "\\|") for c in row) + " |" for row in body]
+        return "\n".join(lines)
+    w = [max(len(h), *(len(row[i]) for row in body)) if body else len(h) for i, h in enumerate(head)]
+    fmt = "  ".join(f"{{:<{x}}}" for x in w)
+    return "\n".join([fmt.format(*head)] + [fmt.format(*row).rstrip() for row in body])
 
 
 def _run_part(name: str, fn: Any) -> Any:
@@ -269,73 +687,21 @@ def _run_part(name: str, fn: Any) -> Any:
     return out
 
 
-def _nets(repeat: int) -> Any:
-    if importlib.util.find_spec("torch") is None:
-        return "skipped: torch not installed"
-    from gains.bench_nets import bench_networks
-    from quadlink.control.networks import WeightsError
-
-    try:
-        return bench_networks(repeat=repeat, training=False)
-    except WeightsError as exc:
-        return f"skipped: {exc}"
-
-
-#: The training data set ``quadlink train`` writes (not in git); its x-channel training split is
-#: timed when it is there, otherwise a synthetic regression of the same shape.
-DATASET = Path(__file__).resolve().parent / "data" / "dataset.npz"
-
-
-def _train_real(path: Path, n: int) -> dict[str, Any]:
-    """Seconds per BP and LM epoch on the first ``n`` samples of the x channel's training split."""
-    import torch
-
-    from gains.bp import BPConfig, train_bp
-    from gains.dataset import load
-    from gains.fit import fit_normalisation
-    from gains.lm import LMConfig, train_lm
-
-    cd = load(path).channels["x"]
-    if len(cd.y_train) < n:
-        raise ValueError(f"{path} has {len(cd.y_train)} training samples, fewer than {n}")
-    norm = fit_normalisation(cd)
-    X, y = norm.inputs(cd.X_train[:n]), norm.targets(cd.y_train[:n])
-    Xv, yv = norm.inputs(cd.X_val), norm.targets(cd.y_val)
-    res: dict[str, Any] = {"n_train": n, "threads": torch.get_num_threads()}
-    _, log = train_bp(X, y, Xv, yv, BPConfig(max_epochs=5, max_fail=100), seed=0)
-    res["bp_epoch_s"] = log.seconds / log.epochs
-    _, log = train_lm(X, y, Xv, yv, LMConfig(max_epochs=3, max_fail=100), seed=0)
-    res["lm_epoch_s"] = log.seconds / max(log.epochs, 1)
-    res["lm_solves_per_epoch"] = float(log.extra["solves"]) / max(log.epochs, 1)
-    res["data"] = f"{path.name}, channel x, training split"
-    return res
-
-
-def _train(n: int) -> Any:
-    if importlib.util.find_spec("torch") is None:
-        return "skipped: torch not installed"
-    if DATASET.is_file():
-        r = _train_real(DATASET, n)
-    else:
-        from gains.bench_nets import _bench_training
-
-        r = _bench_training(n)
-        r["data"] = (
-            "synthetic (e, ė) → k regression of the training split's shape; gains/data/dataset.npz absent"
-        )
-    r["lm_over_bp"] = r["lm_epoch_s"] / r["bp_epoch_s"]
-    return r
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="quadlink bench", description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="short run (seconds instead of minutes)")
     p.add_argument("--json", metavar="FILE", help="write the numbers as JSON")
-    p.add_argument("--md", metavar="FILE", help="write the report as Markdown with the date and the machine")
+    p.add_argument("--md", metavar="FILE", help="write the report as Markdown (commit, versions, machine)")
     p.add_argument(
         "--train-samples", type=int, help=f"training samples (default {TRAIN_SPLIT:,}; quick 50,000)"
     )
     p.add_argument("--skip", default="", help=f"comma-separated parts to skip: {','.join(PARTS)}")
+    p.add_argument(
+        "--seconds",
+        type=float,
+        help=f"flight seconds of the lockstep and in-process rows (default {FLIGHT_S:g}; quick 10), "
+        f"scaled to {FLIGHT_S:g} s",
+    )
     return p
 
 
@@ -352,40 +718,43 @@ def main(argv: list[str] | None = None) -> int:
     if n_train < 100:
         print("quadlink bench: error: --train-samples must be >= 100", file=sys.stderr)
         return 2
-    try:
-        import torch
-
-        torch.set_num_threads(1)
-    except ModuleNotFoundError:
-        pass
-    started = datetime.now(UTC)
+    flight = args.seconds or (10.0 if args.quick else FLIGHT_S)
+    if not (flight >= 1.0 and flight == flight):
+        print("quadlink bench: error: --seconds must be >= 1", file=sys.stderr)
+        return 2
     report: dict[str, Any] = {
-        "date_utc": started.strftime("%Y-%m-%d %H:%M"),
-        "machine": _machine(),
         "command": "quadlink bench" + (" " + shlex.join(argv) if argv else ""),
         "quick": args.quick,
+        **provenance(),
     }
     from sim_vehicle.bench import bench_physics
 
     plan = {
-        "physics": lambda: bench_physics(2.0 if args.quick else 20.0),
-        "nets": lambda: _nets(200 if args.quick else 2000),
-        "mavlink": lambda: bench_mavlink(3.0 if args.quick else 20.0),
-        "train": lambda: _train(n_train),
+        "physics": (lambda: bench_physics(2.0 if args.quick else 20.0), physics_rows),
+        "mavlink": (lambda: bench_mavlink(flight), mavlink_rows),
+        "inprocess": (lambda: bench_inprocess(flight), inprocess_rows),
+        "controllers": (lambda: bench_controllers(200 if args.quick else 2000), controller_rows),
+        "train": (
+            lambda: (
+                bench_train(n_train) if importlib.util.find_spec("torch") else "skipped: torch not installed"
+            ),
+            train_rows,
+        ),
     }
-    for name, fn in plan.items():
+    rows: list[Row] = []
+    for name, (fn, to_rows) in plan.items():
         if name in skip:
             report[name] = "skipped (--skip)"
             continue
         print(f"bench: {name} ...", file=sys.stderr, flush=True)
         report[name] = _run_part(name, fn)
-    text = format_report(report)
-    mach = report["machine"]
-    header = (
-        f"{report['date_utc']} UTC, {mach['cpu']}, {mach['cores']} cores, {mach['system']}, "
-        f"Python {mach['python']}; "
-        f"load average at start {mach['loadavg_1_5_15']}"
-    )
+        if isinstance(report[name], dict):
+            rows += to_rows(report[name])
+        else:
+            rows.append(Row(name, f"{name}: {report[name]}", float("nan"), ""))
+    report["rows"] = [asdict(r) for r in rows]
+    header = header_line(report)
+    text = format_rows(rows)
     print(header)
     print(text)
     try:
@@ -395,10 +764,10 @@ def main(argv: list[str] | None = None) -> int:
             Path(args.md).write_text(
                 f"<!-- generated by `{report['command']}`; do not edit by hand -->\n\n"
                 f"# quadlink bench\n\nCommand: `{report['command']}`\n\n{header}\n\n"
-                "Every figure is measured against its baseline in the same run (docstring of "
-                "`gains/bench.py`). The machine is shared: the load average shows how busy it was; the "
-                "ratios are more stable than "
-                "the absolute numbers.\n\n```\n" + text + "\n```\n"
+                "Each figure is measured against its baseline in the same run (the docstring of "
+                "`gains/bench.py` says what each baseline is); the ratio is figure / baseline. The machine "
+                "is shared: the load average shows how busy it was; ratios are steadier than absolute "
+                "numbers.\n\n" + format_rows(rows, markdown=True) + "\n"
             )
     except OSError as exc:
         print(f"quadlink bench: error: cannot write output: {exc.strerror or exc}", file=sys.stderr)

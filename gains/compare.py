@@ -28,18 +28,14 @@ Markdown (and ``--page``) from committed run directories without flying.
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
 import hashlib
 import json
 import logging
 import math
 import os
-import platform
 import shlex
-import subprocess
 import sys
 import time
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -47,6 +43,7 @@ from gains import compare_frontsuite as fronts
 from gains import compare_thesis as thesis
 from gains.compare_analysis import md_table, summarize
 from gains.compare_claims import CLAIMS, FAILS, HOLDS
+from gains.compare_provenance import provenance
 from gains.compare_stats import CONFIDENCE, METHODS
 from gains.compare_variants import (
     FAMILIES,
@@ -353,43 +350,6 @@ def plan_line(
 
 
 # ----------------------------------------------------------------------------------- header
-
-
-def _git(*args: str) -> str | None:
-    try:
-        out = subprocess.run(
-            ["git", *args],
-            cwd=Path(__file__).resolve().parent,
-            capture_output=True,
-            text=True,
-            timeout=10,
-            check=True,
-        )
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return out.stdout.strip()
-
-
-def versions() -> dict[str, str | None]:
-    """Python and the versions of the packages the results depend on (None: not installed)."""
-    out: dict[str, str | None] = {"python": platform.python_version()}
-    for pkg in ("quadlink", "numpy", "numba", "pymavlink", "torch", "matplotlib", "scipy"):
-        try:
-            out[pkg] = metadata.version(pkg)
-        except metadata.PackageNotFoundError:
-            out[pkg] = None
-    return out
-
-
-def provenance() -> dict[str, Any]:
-    """git commit (and whether the tree had changes), package versions, machine, date."""
-    status = _git("status", "--porcelain", "--untracked-files=no")
-    return {
-        "git": {"commit": _git("rev-parse", "HEAD"), "dirty": bool(status) if status is not None else None},
-        "versions": versions(),
-        "machine": {"machine": platform.machine(), "system": platform.system(), "cores": os.cpu_count()},
-        "date_utc": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M"),
-    }
 
 
 def weights_used(specs: list[RunSpec]) -> dict[str, str]:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 
+import numpy as np
 import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -63,26 +64,82 @@ def test_raw_floor_is_measured():
     assert r["cycles_per_s"] > 100 and 0 < r["cycle_us"]["p50"] <= r["cycle_us"]["p99"]
 
 
-def test_bad_skip_is_a_one_line_error(capsys):
-    assert bench.main(["--skip", "gpu"]) == 2
+def test_udp_ping_pong_floor_is_measured_between_two_processes():
+    r = bench.udp_ping_pong(200)
+    assert r["cycles"] == 200 and r["cycles_per_s"] > 10
+
+
+def test_batched_nets_baseline_computes_what_the_six_gains_compute():
+    from quadlink.control.networks import load_gains
+
+    e = np.array([0.05, -0.2, 0.01, 0.3, -0.05, 0.1])
+    ed = np.array([-0.1, 0.4, 0.0, -2.0, 0.5, 0.02])
+    ks = bench.batched_bp(e, ed)()
+    ref = [g.update(0.0, 0.004, a, b, 0.0, 1.0) for g, a, b in zip(load_gains("bp"), e, ed, strict=True)]
+    assert ks == pytest.approx(ref, rel=1e-12, abs=1e-12)
+
+
+def test_lm_anchor_jacobian_is_the_true_jacobian():
+    """The anchor times a real LM epoch: its closed-form Jacobian equals finite differences."""
+    rng = np.random.default_rng(0)
+    X, y = rng.uniform(-1, 1, (50, 2)), rng.normal(size=50)
+    H = 4
+    W0, b0, W1, b1 = rng.normal(size=(H, 2)), rng.normal(size=H), rng.normal(size=H), 0.3
+    theta = np.concatenate([W0.ravel(), b0, W1, [b1]])
+
+    def out(th: np.ndarray) -> np.ndarray:
+        w0, bb0 = th[: 2 * H].reshape(H, 2), th[2 * H : 3 * H]
+        return np.tanh(X @ w0.T + bb0) @ th[3 * H : 4 * H] + th[-1]
+
+    num = np.stack([(out(theta + d) - out(theta - d)) / 2e-6 for d in np.eye(theta.size) * 1e-6], axis=1)
+    assert bench.lm_jacobian(X, W0, b0, W1) == pytest.approx(num, abs=1e-7)
+    assert bench.lm_anchor_epoch(X, y, hidden=H) > 0
+
+
+def test_rows_are_ratios_to_their_baselines_with_targets():
+    rows = bench.inprocess_rows(
+        {"flight_seconds": 10.0, "physics_s": 0.05, "run_s": {"smc": 0.1, "asmc": 0.2}}
+    )
+    smc, asmc = rows
+    assert (
+        smc.value == pytest.approx(1.0)
+        and smc.baseline == pytest.approx(0.5)
+        and smc.ratio == pytest.approx(2.0)
+    )
+    assert smc.met is True and asmc.value == pytest.approx(2.0) and asmc.met is False  # ≤ 1.2 s / ≤ 1.6 s
+    assert "scaled ×10" in smc.note
+    text = bench.format_rows(rows, markdown=True)
+    assert "| in-process 100 s run, smc | 1 s | physics alone: 0.5 s | 2 | ≤ 1.2 s | met |" in text
+    assert "MISSED" in text
+
+
+@pytest.mark.parametrize("argv", [["--skip", "gpu"], ["--seconds", "0.1"], ["--train-samples", "5"]])
+def test_bad_options_are_one_line_errors(argv, capsys):
+    assert bench.main(argv) == 2
     assert capsys.readouterr().err.strip().count("\n") == 0
 
 
 def test_quick_bench_runs_every_part_and_writes_json_and_markdown(tmp_path, capsys):
     js, md = tmp_path / "b.json", tmp_path / "b.md"
-    rc = bench.main(["--quick", "--train-samples", "3000", "--json", str(js), "--md", str(md)])
+    argv = ["--quick", "--seconds", "2", "--train-samples", "3000", "--json", str(js), "--md", str(md)]
+    rc = bench.main(argv)
     assert rc == 0
     r = json.loads(js.read_text())
     p, m = r["physics"], r["mavlink"]
     assert p["compiled_steps_per_s"] > 0 and p["speedup"] == pytest.approx(
         p["compiled_steps_per_s"] / p["python_steps_per_s"]
     )
-    assert m["cycles_per_s"] > 50 and m["rtt_us"]["p50"] > 0 and m["raw"]["cycles_per_s"] > 0
-    assert m["cycles_ratio"] == pytest.approx(m["cycles_per_s"] / m["raw"]["cycles_per_s"])
-    for part in ("nets", "train"):  # measured, or skipped with the reason said
-        assert isinstance(r[part], dict) or r[part].startswith("skipped: ")
-    if isinstance(r["train"], dict):
-        assert r["train"]["n_train"] == 3000 and r["train"]["lm_over_bp"] > 0
+    assert m["cycles_per_s"] > 50 and m["raw"]["cycles_per_s"] > 0 and m["ping_pong"]["cycles_per_s"] > 0
+    assert set(r["inprocess"]["run_s"]) >= {"smc", "asmc"} and r["inprocess"]["physics_s"] > 0
+    assert set(r["controllers"]["step_us"]) >= {"smc", "asmc"}
+    assert isinstance(r["train"], dict) or r["train"].startswith("skipped: ")
+    names = [row["name"] for row in r["rows"]]
+    assert any(n.startswith("lockstep flight 100 s") for n in names)
+    assert any(n.startswith("in-process 100 s run, smc") for n in names)
+    for row in r["rows"]:
+        if row["baseline_name"]:
+            assert row["ratio"] == pytest.approx(row["value"] / row["baseline"])
     text = md.read_text()
-    assert "quadlink bench --quick" in text and r["machine"]["cpu"] in text and r["date_utc"] in text
-    assert "round trip" in capsys.readouterr().out
+    assert "quadlink bench --quick" in text and r["git"]["commit"][:12] in text and r["date_utc"] in text
+    assert "| figure | measured | baseline (same run) | ratio | target | met | note |" in text
+    assert "lockstep loop" in capsys.readouterr().out

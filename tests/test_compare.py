@@ -315,7 +315,9 @@ def test_fronts_quick_end_to_end_and_summary_schema(fronts_run):
     h = s["header"]
     assert h["schema"] == compare.SCHEMA and h["suite"] == "fronts"
     assert len(h["git"]["commit"]) == 40 and h["versions"]["numpy"] == np.__version__
-    assert h["statistics"]["confidence"] == 0.95 and h["runs"] == 4 * 2 * 2  # 4 variants × 2 seeds × 2 scenarios
+    assert (
+        h["statistics"]["confidence"] == 0.95 and h["runs"] == 4 * 2 * 2
+    )  # 4 variants × 2 seeds × 2 scenarios
     assert set(s["scenarios"]) == {"lumped", "noise"}
     noise = s["scenarios"]["noise"]
     assert noise["stochastic"] and noise["seeds"] == [0, 1]
