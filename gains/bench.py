@@ -351,15 +351,15 @@ def bench_inprocess(seconds: float) -> dict[str, Any]:
     the physics alone."""
     from gains.compare_variants import Variant
     from gains.scenarios import SCENARIOS
-    from gains.sweep import RunSpec, _fly_inprocess
+    from gains.sweep import RunSpec, fly_inprocess
 
     sc = SCENARIOS["nominal"]
     out: dict[str, Any] = {"flight_seconds": seconds, "physics_s": physics_alone(seconds), "run_s": {}}
     for c in controllers():
         spec = RunSpec("nominal", Variant(c, c), 0, seconds, CONTROL_RATE)
-        _fly_inprocess(RunSpec("nominal", Variant(c, c), 0, 0.1, CONTROL_RATE), sc)  # warm-up
+        fly_inprocess(RunSpec("nominal", Variant(c, c), 0, 0.1, CONTROL_RATE), sc)  # warm-up
         t0 = time.perf_counter()
-        _fly_inprocess(spec, sc)
+        fly_inprocess(spec, sc)
         out["run_s"][c] = time.perf_counter() - t0
     return out
 

@@ -142,18 +142,39 @@ def _toml_value(v: Any) -> str:
     raise TypeError(f"cannot write {type(v).__name__} to a vehicle file")
 
 
+#: The nominal airframe parameters both sides read (``[airframe]`` of an airframe file); every other
+#: field of VehicleParams is a simulator-only deviation (``[truth]``).
+AIRFRAME_KEYS: tuple[str, ...] = ("mass", "g", "Ix", "Iy", "Iz", "Ir", "b", "d", "l", "omega_max")
+
+
+def _lines(table: str, values: dict[str, Any]) -> list[str]:
+    return ["", f"[{table}]", *(f"{k} = {_toml_value(v)}" for k, v in values.items())]
+
+
 def write_vehicle_file(scenario: Scenario, seed: int, path: str | Path) -> Path:
-    """The scenario as a ``sim-vehicle --vehicle FILE`` TOML (every field, so the MAVLink vehicle
-    is exactly the in-process one; Ω_max written as computed here).  Telemetry noise goes to
-    ``[sim] sensor_noise`` (the vehicle adds it to what it sends)."""
+    """The scenario as a ``sim-vehicle --vehicle FILE`` airframe file (every field, so the MAVLink
+    vehicle is exactly the in-process one; Ω_max written as computed here): ``[airframe]`` the
+    nominal parameters, ``[truth]`` the simulator-only deviations, ``[sim]`` the simulation
+    settings with telemetry noise as ``sensor_noise`` (the vehicle adds it to what it sends).
+
+    A simulator that does not read airframe files yet gets the older ``[vehicle]`` + ``[sim]`` form
+    (checked by reading the file back with ``sim_vehicle.params.load_vehicle_file``)."""
+    from sim_vehicle.params import ConfigError, load_vehicle_file
+
     vp = dataclasses.asdict(scenario.vehicle_params())
     sc = dataclasses.asdict(scenario.sim_config(seed))
     sc.pop("extra", None)
     sc["sensor_noise"] = float(scenario.sensor_noise)
-    lines = ["# written by gains.scenarios.write_vehicle_file", "[vehicle]"]
-    lines += [f"{k} = {_toml_value(v)}" for k, v in vp.items()]
-    lines += ["", "[sim]"]
-    lines += [f"{k} = {_toml_value(v)}" for k, v in sc.items()]
+    head = ["# written by gains.scenarios.write_vehicle_file"]
+    airframe = {k: vp[k] for k in AIRFRAME_KEYS}
+    truth = {k: v for k, v in vp.items() if k not in AIRFRAME_KEYS}
     p = Path(path)
-    p.write_text("\n".join(lines) + "\n")
+    tables = _lines("airframe", airframe) + _lines("truth", truth) + _lines("sim", sc)
+    p.write_text("\n".join(head + tables) + "\n")
+    try:
+        load_vehicle_file(p)
+    except ConfigError as exc:
+        if "unknown tables" not in str(exc):
+            raise
+        p.write_text("\n".join(head + _lines("vehicle", vp) + _lines("sim", sc)) + "\n")
     return p

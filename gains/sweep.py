@@ -191,7 +191,11 @@ def port_outcome(port: Any) -> dict[str, str]:
     return {"status": "complete", "cause": ""}
 
 
-def _fly_inprocess(spec: RunSpec, sc: Scenario) -> tuple[Any, dict[str, str], np.ndarray]:
+def fly_inprocess(
+    spec: RunSpec, sc: Scenario, reference: str = "thesis"
+) -> tuple[Any, dict[str, str], np.ndarray]:
+    """Fly ``spec`` in-process on scenario ``sc`` along ``reference``: (record with the true state,
+    outcome {"status", "cause"}, peak |Δ_i| of the vehicle's disturbance per channel)."""
     from quadlink.loop import run
     from quadlink.record import FlightRecord
     from quadlink.reference import make_reference
@@ -210,7 +214,7 @@ def _fly_inprocess(spec: RunSpec, sc: Scenario) -> tuple[Any, dict[str, str], np
         "hover_thrust": ctrl.model.hover_thrust if hasattr(ctrl, "model") else 1.1 * 9.81,
         "mode": "in-process",
     }
-    rec = run(ctrl, make_reference("thesis"), port, spec.duration, FlightRecord(meta), on_step=watch)
+    rec = run(ctrl, make_reference(reference), port, spec.duration, FlightRecord(meta), on_step=watch)
     return rec, port_outcome(port), watch.peak
 
 
@@ -324,7 +328,7 @@ def run_one(spec: RunSpec) -> RunResult:
     t0 = time.perf_counter()
     sc = SCENARIOS[spec.scenario]
     try:
-        rec, outcome, peak = _fly_mavlink(spec, sc) if spec.mavlink else _fly_inprocess(spec, sc)
+        rec, outcome, peak = _fly_mavlink(spec, sc) if spec.mavlink else fly_inprocess(spec, sc)
     except Exception as exc:  # a diverging plant can raise anywhere; the run is failed, not the sweep
         text = str(exc).strip().splitlines()
         reason = f"{type(exc).__name__}: {text[0] if text else ''}"

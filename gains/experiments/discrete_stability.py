@@ -1,11 +1,17 @@
 """Finding 1: the thesis's gains as a sampled controller.  ``python -m gains.experiments.discrete_stability``
 
 Flies a trajectory (default ``circle``, 20 s, no disturbance; ``--traj``, ``--duration``,
-``--disturbed`` for the lumped disturbance; physics RK4 at 1e-4 s) in-process with SMC
-and ASMC for: the ``thesis`` preset at the thesis's step T = 1e-4 s and at T = 4 ms (250 Hz), and
-the ``digital`` preset at T = 4 ms.  Prints per run the max |error| per axis after 3 s, the fraction
-of steps where the attitude sliding variables s_4, s_5 change sign (a discrete pole below −1 makes
-s alternate), the fraction of steps with a saturated input and U2's total variation.
+``--disturbed`` for the lumped disturbance; ``--thesis-conditions`` for the thesis suite's ideal
+actuators and no input clamp; physics RK4 at 1e-4 s) in-process with SMC (Table 4.2) and ASMC
+(Table 4.3, Eq. 4.71/4.79 as printed) for the ``thesis`` preset at the thesis's step T = 1e-4 s with
+its 300 rad/s command filter, at T = 4 ms (250 Hz) with that filter and with the 30 rad/s one, and
+the ``digital`` preset at T = 4 ms.  Prints per run the max |error| per axis after 3 s, the
+fraction of steps where the attitude sliding variables s_4, s_5 change sign (a discrete pole below
+−1 makes s alternate), the fraction of steps with a saturated input, U2's total variation, and
+the discrete-time product T·(μ_4 + k_4/ε_4) with the largest k_4 the run used — so each outcome
+stands next to the bound it is (or is not) explained by: a product far below 2 cannot explain a
+failure, which then comes from somewhere else (for Table 4.3's ASMC at 250 Hz: the 300 rad/s
+command filter; with 30 rad/s it flies).
 
 ``--delay-periods N [N ...]`` instead flies the digital preset at T = 4 ms with each command applied
 N control periods late (a loop transport delay D = N·T, i.e. a one-way latency N·T/2 each way), and
@@ -22,7 +28,10 @@ from collections import deque
 
 import numpy as np
 
-from gains.inprocess import InProcessPort, simulate
+from gains.compare_variants import Variant
+from gains.inprocess import InProcessPort
+from gains.scenarios import Scenario
+from gains.sweep import RunSpec, fly_inprocess
 from quadlink.control import get_preset, make_controller
 from quadlink.control.api import ControlOutput
 from quadlink.control.stability import channel_rates, max_loop_delay, stability_table
@@ -32,7 +41,13 @@ from quadlink.reference import make_reference
 from sim_vehicle.dynamics import Vehicle
 from sim_vehicle.params import SimConfig, VehicleParams
 
-RUNS = (("thesis", 1e-4), ("thesis", 0.004), ("digital", 0.004))
+#: (preset, control period [s], command-filter ω_n [rad/s] or None for the preset's)
+RUNS: tuple[tuple[str, float, float | None], ...] = (
+    ("thesis", 1e-4, None),
+    ("thesis", 0.004, None),
+    ("thesis", 0.004, 30.0),
+    ("digital", 0.004, None),
+)
 
 
 class DelayedPort:
@@ -90,6 +105,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--traj", default="circle", help="trajectory name (default circle)")
     ap.add_argument("--disturbed", action="store_true", help="add the thesis's lumped disturbance")
     ap.add_argument(
+        "--thesis-conditions",
+        action="store_true",
+        help="ideal actuators on the vehicle and no input clamp in the controller (the thesis suite's)",
+    )
+    ap.add_argument(
         "--thesis-wn", type=float, default=None, help="command-filter ω_n of the thesis runs [rad/s]"
     )
     ap.add_argument(
@@ -115,25 +135,50 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     print(stability_table(0.004))
     print()
+    cond = "ideal actuators, no input clamp" if args.thesis_conditions else "rotor limits, input clamp"
+    dist = "lumped disturbance" if args.disturbed else "no disturbance"
+    print(f"{args.traj}, {args.duration:g} s, {dist}, {cond}")
     print(
-        f"{'run':28s} {'max|e| x':>9s} {'y':>9s} {'z':>9s} {'yaw':>9s} "
-        f"{'s4,s5 flips':>12s} {'saturated':>10s} {'TV U2':>10s}"
+        f"{'run':34s} {'max|e| x':>9s} {'y':>9s} {'z':>9s} {'yaw':>9s} "
+        f"{'s4,s5 flips':>12s} {'saturated':>10s} {'TV U2':>10s} {'T(mu+k/eps)':>12s}"
     )
-    for preset, period in RUNS:
-        kw = {"cmd_filter_wn": args.thesis_wn} if preset == "thesis" and args.thesis_wn else {}
+    scenario = Scenario(
+        "experiment",
+        "discrete-stability experiment",
+        vehicle={"ideal_actuators": True} if args.thesis_conditions else {},
+        sim={"disturbance": cfg.disturbance},
+    )
+    for preset, period, wn in RUNS:
+        wn = args.thesis_wn if preset == "thesis" and args.thesis_wn and wn is None else wn
         for ctrl in ("smc", "asmc"):
+            v = Variant(
+                ctrl,
+                ctrl,
+                preset=preset,
+                law="thesis" if preset == "thesis" and ctrl == "asmc" else None,
+                cmd_filter_wn=wn,
+                input_clamp=not args.thesis_conditions,
+                k_max="preset",
+            )
             t0 = time.perf_counter()
-            rec = simulate(ctrl, args.traj, sim_config=cfg, control_period=period,
-                           duration=args.duration, preset=preset, controller_kw=kw)  # fmt: skip
+            rec, outcome, _ = fly_inprocess(
+                RunSpec("experiment", v, 0, args.duration, 1.0 / period), scenario, reference=args.traj
+            )
             sel = rec.t >= 3.0
             err = np.abs(tracking_errors(rec)[sel]).max(axis=0)
             s = rec.s[sel][:, 3:5]
             flips = float(np.mean(np.sign(s[1:]) != np.sign(s[:-1])))
             tv = compute_metrics(rec).inputs["U2"].chattering
-            label = f"{ctrl}/{preset} T={period:g}s"
+            p = get_preset(preset)
+            ch = (p.smc if ctrl == "smc" else p.asmc)[3]
+            prod = period * (ch.mu + float(np.nanmax(rec.gains[:, 3])) / ch.eps)
+            wn_used = wn if wn is not None else p.cmd_filter_wn
+            label = f"{ctrl}/{preset} T={period:g}s wn={wn_used:g}"
+            end = "" if outcome.get("status") == "complete" else f"  [{outcome.get('status')}]"
             print(
-                f"{label:28s} {err[0]:9.3g} {err[1]:9.3g} {err[2]:9.3g} {err[3]:9.3g} {flips:12.3f} "
-                f"{rec.saturated[sel].mean():10.3f} {tv:10.3g}   ({time.perf_counter() - t0:.0f} s wall)"
+                f"{label:34s} {err[0]:9.3g} {err[1]:9.3g} {err[2]:9.3g} {err[3]:9.3g} {flips:12.3f} "
+                f"{rec.saturated[sel].mean():10.3f} {tv:10.3g} {prod:12.3g}"
+                f"   ({time.perf_counter() - t0:.0f} s wall){end}"
             )
     return 0
 
