@@ -56,6 +56,7 @@ from gains.compare_variants import (
     Variant,
     buildable,
     fronts_variants,
+    weight_set_of,
     weights_file,
 )
 from gains.scenarios import SCENARIO_NAMES, SCENARIOS, get_scenarios
@@ -225,7 +226,7 @@ def _missing(specs: list[RunSpec]) -> dict[str, str]:
     """{controller: why it cannot be built} over the distinct variants of ``specs``."""
     seen: dict[tuple[str, float], Variant] = {}
     for s in specs:
-        seen.setdefault((s.variant.controller + "|" + s.variant.weights, s.rate), s.variant)
+        seen.setdefault((s.variant.controller + "|" + weight_set_of(s.variant, s.rate), s.rate), s.variant)
     missing: dict[str, str] = {}
     for (_, rate), v in seen.items():
         _, why = buildable([v], rate)
@@ -361,9 +362,10 @@ def weights_used(specs: list[RunSpec]) -> dict[str, str]:
         method = CONTROLLERS.get(v.controller)
         if method is None:
             continue
-        f = weights_file(v.weights, method)
+        wset = weight_set_of(v)
+        f = weights_file(wset, method)
         if f is not None:
-            out[f"{v.weights}/{method}.npz"] = hashlib.sha256(f.read_bytes()).hexdigest()[:12]
+            out[f"{wset}/{method}.npz"] = hashlib.sha256(f.read_bytes()).hexdigest()[:12]
     return dict(sorted(out.items()))
 
 
@@ -425,9 +427,7 @@ def build_summary(
         for r in results
         if not r.ok
     ]
-    summary = json_safe(summary)
-    suite.analyse(summary)
-    return json_safe(summary)
+    return reanalyse(summary)
 
 
 def _thesis_vs_keys() -> tuple[str, ...]:
@@ -613,6 +613,17 @@ def quick_check(summary: dict[str, Any], specs: list[RunSpec], files: list[Path]
 # ----------------------------------------------------------------------------------- main
 
 
+def reanalyse(summary: dict[str, Any]) -> dict[str, Any]:
+    """Fronts and claims computed again from the per-seed figures of a summary (what the runs
+    measured), with this checkout's analysis; the header records which commit analysed it."""
+    suite = thesis if summary["header"]["suite"] == "thesis" else fronts
+    summary = json_safe(summary)
+    suite.analyse(summary)
+    p = provenance()
+    summary["header"]["analysis"] = {"commit": p["git"]["commit"], "date_utc": p["date_utc"]}
+    return json_safe(summary)
+
+
 def _render(args: argparse.Namespace) -> int:
     summaries = []
     for d in args.render:
@@ -627,6 +638,7 @@ def _render(args: argparse.Namespace) -> int:
         if s.get("header", {}).get("schema") != SCHEMA:
             print(f"quadlink compare: error: {d}/summary.json is not a {SCHEMA} summary", file=sys.stderr)
             return 2
+        s = reanalyse(s)
         write_outputs(s, d, None, plots=not args.no_plots and s["header"]["suite"] == "fronts")
         blocks.update(render_blocks(s))
     by_suite = {s["header"]["suite"]: s for _, s in summaries}

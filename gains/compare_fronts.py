@@ -7,8 +7,10 @@ non-dominated points (no other point of the family has both a lower cost and a l
 
 Comparing fronts, not points: between two adjacent front points the family's IAE at a cost c is
 interpolated linearly in (ln c, ln IAE) — the knob is continuous, and tracking and cost figures
-spread multiplicatively.  No extrapolation: outside a front's cost range its IAE is undefined
-(NaN), so two families are compared only where both fronts exist.
+spread multiplicatively.  Above its most expensive point a front keeps that point's IAE (the best
+the family reached: with more budget it can still fly that level — the front is the attainment
+curve "best IAE at cost ≤ c"); below its cheapest point it is undefined (NaN: no level flown that
+cheap), so two families are compared from the larger of their cheapest costs up.
 
 Statistics over seeds (:func:`compare_fronts`): each seed flies every level, so each seed has its
 own front per family; at each cost of a grid over the overlap of the mean fronts, the per-seed
@@ -54,27 +56,27 @@ def pareto_front(points: Sequence[Point]) -> list[Point]:
 
 
 def interp_front(front: Sequence[Point], cost: float) -> float:
-    """IAE of the front at ``cost``, log-log linear between adjacent points; NaN outside its range
-    (and for an empty front; a one-point front is defined only at its own cost)."""
+    """IAE of the front at ``cost``: log-log linear between adjacent points, the last point's IAE
+    above the most expensive one, NaN below the cheapest (and for an empty front)."""
     if not front or not (math.isfinite(cost) and cost > 0):
         return math.nan
     c = np.log([p.cost for p in front])
     y = np.log([p.iae for p in front])
     x = math.log(cost)
-    tol = 1e-12 * max(1.0, abs(x))
-    if x < c[0] - tol or x > c[-1] + tol:
+    if x < c[0] - 1e-12 * max(1.0, abs(x)):
         return math.nan
-    if len(front) == 1:
-        return float(front[0].iae)
+    if len(front) == 1 or x >= c[-1]:
+        return float(front[-1].iae)
     return float(np.exp(np.interp(x, c, y)))
 
 
 def overlap(a: Sequence[Point], b: Sequence[Point]) -> tuple[float, float] | None:
-    """Cost range where both fronts are defined, or None."""
+    """Cost range where both fronts are defined and at least one still has points: from the larger
+    cheapest cost to the larger most expensive one; None for an empty front."""
     if not a or not b:
         return None
-    lo, hi = max(a[0].cost, b[0].cost), min(a[-1].cost, b[-1].cost)
-    return (lo, hi) if lo <= hi else None
+    lo, hi = max(a[0].cost, b[0].cost), max(a[-1].cost, b[-1].cost)
+    return (lo, hi)
 
 
 def grid(lo: float, hi: float, n: int = N_GRID) -> np.ndarray:

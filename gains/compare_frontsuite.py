@@ -85,18 +85,53 @@ def _view_mu(view: str, family: str) -> str:
     return view.split("=", 1)[1]
 
 
-def _axis_keys(figure: str, cost: str) -> tuple[str, str]:
-    """(y key, x key) of a front: the tracking figure against the cost score."""
-    return figure, cost
+def reference_entry(sc: dict[str, Any], view: str) -> dict[str, Any] | None:
+    """The SMC reference (level 1) of a μ view in a scenario entry, or None when not flown."""
+    mu = _view_mu(view, REFERENCE_FAMILY)
+    for e in sc["variants"].values():
+        v = e["variant"]
+        if (
+            v["family"] == REFERENCE_FAMILY
+            and v["mu"] == mu
+            and v["level"] == 1.0
+            and not v.get("params_name")
+        ):
+            return e
+    return None
+
+
+def _per_seed(e: dict[str, Any], key: str) -> dict[int, float]:
+    return {
+        int(s): (np.nan if x is None else float(x))
+        for s, x in zip(e["seeds"], e["per_seed"][key], strict=True)
+    }
 
 
 def family_points(
     sc: dict[str, Any], family: str, view: str, figure: str = "tracking", cost: str = "chattering"
 ) -> tuple[list[Point], dict[int, list[Point]], list[str]]:
     """(front of the seed-averaged points, seed → that seed's front, excluded variant ids) of one
-    family in one μ view of a scenario entry of summary.json."""
+    family in one μ view of a scenario entry of summary.json (:func:`level_points`)."""
+    means, per_seed, excluded = level_points(sc, family, view, figure, cost)
+    return pareto_front(means), {s: pareto_front(p) for s, p in per_seed.items()}, excluded
+
+
+def level_points(
+    sc: dict[str, Any], family: str, view: str, figure: str = "tracking", cost: str = "chattering"
+) -> tuple[list[Point], dict[int, list[Point]], list[str]]:
+    """(seed-averaged point of every level, seed → that seed's points, excluded variant ids).
+
+    Coordinates are *relative to the same seed's SMC reference* (level 1, same μ view): cost and
+    figure of each run divided by the reference run's.  The seed-to-seed change of the scenario
+    (a stronger disturbance costs every controller more) then cancels, the per-seed fronts lie on
+    top of each other, and a front comparison at equal cost is paired by construction.  The
+    seed-averaged point of a level is the geometric mean of its per-seed points.  A level with a
+    failed run is excluded; a seed whose reference run failed is dropped."""
     mu = _view_mu(view, family)
-    y_key, x_key = _axis_keys(figure, cost)
+    ref = reference_entry(sc, view)
+    if ref is None:
+        return [], {}, []
+    rx, ry = _per_seed(ref, cost), _per_seed(ref, figure)
     means: list[Point] = []
     per_seed: dict[int, list[Point]] = {}
     excluded: list[str] = []
@@ -107,15 +142,23 @@ def family_points(
         if e["n_runs"] == 0 or e["n_ok"] < e["n_runs"]:
             excluded.append(vid)
             continue
-        ys = np.array([np.nan if x is None else x for x in e["per_seed"][y_key]], dtype=float)
-        xs = np.array([np.nan if x is None else x for x in e["per_seed"][x_key]], dtype=float)
-        if not (np.all(np.isfinite(ys)) and np.all(np.isfinite(xs))):
+        xs, ys = _per_seed(e, cost), _per_seed(e, figure)
+        pts = {
+            s: (xs[s] / rx[s], ys[s] / ry[s])
+            for s in xs
+            if s in rx
+            and all(np.isfinite([xs[s], ys[s], rx[s], ry[s]]))
+            and min(xs[s], ys[s], rx[s], ry[s]) > 0
+        }
+        if not pts:
             excluded.append(vid)
             continue
-        means.append(Point(float(xs.mean()), float(ys.mean()), vid))
-        for s, xv, yv in zip(e["seeds"], xs, ys, strict=True):
-            per_seed.setdefault(int(s), []).append(Point(float(xv), float(yv), vid))
-    return pareto_front(means), {s: pareto_front(p) for s, p in per_seed.items()}, excluded
+        lx = np.log([p[0] for p in pts.values()])
+        ly = np.log([p[1] for p in pts.values()])
+        means.append(Point(float(np.exp(lx.mean())), float(np.exp(ly.mean())), vid))
+        for s, (xv, yv) in pts.items():
+            per_seed.setdefault(s, []).append(Point(xv, yv, vid))
+    return means, per_seed, excluded
 
 
 def families_in(sc: dict[str, Any]) -> list[str]:
@@ -253,6 +296,12 @@ def _interval(lo: float | None, hi: float | None) -> str:
     return f" (95 % CI {fmt(lo, 3)}–{fmt(hi, 3)})"
 
 
+def _range(lo: float | None, hi: float | None) -> str:
+    """ "0.95–1.02", or "0.95" when both ends print the same."""
+    a, b = fmt(lo, 3), fmt(hi, 3)
+    return a if a == b else f"{a}–{b}"
+
+
 def dominance_text(summary: dict[str, Any], view: str = "mu=zero") -> str:
     """Per scenario and cost, in words: which family's front is lowest over which cost range, and
     by how much against the runner-up (paired over seeds)."""
@@ -266,12 +315,12 @@ def dominance_text(summary: dict[str, Any], view: str = "mu=zero") -> str:
                 continue
             words = []
             for s in segs:
-                span = f"{fmt(s['lo'], 3)}–{fmt(s['hi'], 3)}"
+                span = f"{_range(s['lo'], s['hi'])}× SMC's {cost}"
                 if s["runner_up"] is None:
                     words.append(f"{_label(s['best'])} alone at {span}")
                     continue
                 r_lo, r_hi = s["ratio_min"], s["ratio_max"]
-                ratio = fmt(r_lo, 3) if fmt(r_lo, 3) == fmt(r_hi, 3) else f"{fmt(r_lo, 3)}–{fmt(r_hi, 3)}"
+                ratio = _range(r_lo, r_hi)
                 how = {"lower": "significantly lower", "tie": "a tie", "untested": "untested (1 seed)"}.get(
                     s["verdict"], s["verdict"]
                 )
@@ -301,7 +350,7 @@ def vs_smc_table(summary: dict[str, Any], view: str = "mu=zero", cost: str = "ch
                 row.append("no overlap")
                 continue
             r = [x for x in g["ratio"] if x is not None]
-            span = f"{fmt(min(r), 3)}–{fmt(max(r), 3)}" if r else "—"
+            span = _range(min(r), max(r)) if r else "—"
             row.append(f"{span} ({g['verdict_overall']})")
         rows.append(row)
     return md_table(["Scenario", *(_label(f) for f in fams)], rows)
@@ -403,9 +452,10 @@ _MARKERS = ("o", "s", "^", "v", "D", "P", "X", "*")
 
 def plot_fronts(summary: dict[str, Any], out_dir: Path) -> list[Path]:
     """``figures/fronts_<scenario>_<view>.png``: tracking IAE against effort and against chattering,
-    every family's levels (mean over seeds), its front as a line, excluded levels as ×."""
+    relative to SMC at level 1 (:func:`level_points`), every family's levels, its front as a line."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+    from matplotlib.ticker import FormatStrFormatter
 
     out_dir.mkdir(parents=True, exist_ok=True)
     files = []
@@ -417,25 +467,15 @@ def plot_fronts(summary: dict[str, Any], out_dir: Path) -> list[Path]:
             axes = fig.subplots(1, 2)
             for ax, cost in zip(axes, COSTS, strict=True):
                 for i, f in enumerate(fams):
-                    mu = _view_mu(view, f)
-                    pts = []
-                    for e in sc["variants"].values():
-                        v = e["variant"]
-                        if v["family"] != f or v["mu"] != mu or v.get("params_name"):
-                            continue
-                        x, y = e["scores"][cost]["mean"], e["scores"]["tracking"]["mean"]
-                        ok = e["n_ok"] == e["n_runs"] and x is not None and y is not None
-                        pts.append((x, y, ok, v["level"]))
-                    front = summary["fronts"][name][view][cost]["fronts"].get(f, [])
-                    color = f"C{i % 10}"
-                    marker = _MARKERS[i % len(_MARKERS)]
-                    for x, y, ok, level in pts:
-                        if x is None or y is None:
-                            continue
-                        ax.scatter([x], [y], color=color, marker=marker if ok else "x", s=22)
+                    means, _, excluded = level_points(sc, f, view, "tracking", cost)
+                    front = pareto_front(means)
+                    color, marker = f"C{i % 10}", _MARKERS[i % len(_MARKERS)]
+                    levels = {vid: e["variant"]["level"] for vid, e in sc["variants"].items()}
+                    for pnt in means:
+                        ax.scatter([pnt.cost], [pnt.iae], color=color, marker=marker, s=22)
                         ax.annotate(
-                            f"{level:g}",
-                            (x, y),
+                            f"{levels[pnt.label]:g}",
+                            (pnt.cost, pnt.iae),
                             fontsize=6,
                             color=color,
                             xytext=(3, 3),
@@ -443,24 +483,29 @@ def plot_fronts(summary: dict[str, Any], out_dir: Path) -> list[Path]:
                         )
                     if front:
                         ax.plot(
-                            [p["cost"] for p in front],
-                            [p["iae"] for p in front],
+                            [p.cost for p in front],
+                            [p.iae for p in front],
                             color=color,
                             lw=1.2,
                             marker=marker,
                             ms=4,
-                            label=_label(f),
+                            label=_label(f) + (f" ({len(excluded)} excluded)" if excluded else ""),
                         )
                 ax.set_xscale("log")
                 ax.set_yscale("log")
-                ax.set_xlabel(COST_LABELS[cost])
-                ax.set_ylabel("IAE (geometric mean over x, y, z, yaw)")
+                for axis in (ax.xaxis, ax.yaxis):
+                    axis.set_major_formatter(FormatStrFormatter("%.4g"))
+                    axis.set_minor_formatter(FormatStrFormatter("%.4g"))
+                ax.tick_params(which="minor", labelsize=6)
+                ax.set_xlabel(f"{COST_LABELS[cost]} / SMC's")
+                ax.set_ylabel("IAE (geometric mean over x, y, z, yaw) / SMC's")
                 ax.grid(True, which="both", alpha=0.3)
             if axes[0].get_legend_handles_labels()[0]:
                 axes[0].legend(fontsize=8, loc="best")
             fig.suptitle(
-                f"Fronts — scenario {name}, {view} (mean over seeds; numbers: knob level; "
-                "× = level with a failed run)"
+                f"Fronts — scenario {name}, {view}\nper seed relative to SMC at level 1, geometric mean "
+                "over seeds; numbers: knob level; levels with a failed run excluded",
+                fontsize=10,
             )
             fig.tight_layout()
             path = out_dir / f"fronts_{name}_{view.replace('=', '-')}.png"

@@ -6,15 +6,18 @@ thesis-suite options (command-filter ω_n, no input clamp, network weight set). 
 turns it into a ``quadlink.control`` controller — the *only* place of compare that knows how
 parameters are set.
 
-Families of the fronts suite (:data:`FAMILIES`), each swept over :data:`LEVELS` of its knob, with
-every adaptive gain's ceiling k_max from the physical limits (:func:`gain_limits`), never from SMC's
-fixed gain:
+Families of the fronts suite (:data:`FAMILIES`), each swept over :data:`LEVELS` of its knob
+(``ControllerParams.scaled``), with every adaptive law's ceiling k_max from the physical limits
+(:func:`gain_limits`), never from SMC's fixed gain:
 
-* ``smc``: k_i = level × k_SMC,i (digital preset), capped at the physical limit k_max,i;
+* ``smc``: k_i = level × k_SMC,i (digital preset);
 * ``asmc`` (the retuned leakage law): ζ2,i → level × ζ2,i, k_max,i = physical limit;
 * ``arbfsmc-online``: adaptation gain Γ × level, k_max,i = physical limit;
-* ``abpsmc``, ``almsmc``, ``arbfsmc`` (offline networks): output k × level, capped at k_max,i;
-* ``stsmc``, ``se3`` (when the controller registry has them): their own gain scale.
+* ``abpsmc``, ``almsmc``, ``arbfsmc`` (offline networks): output k × level;
+* ``stsmc``: k1 × √level, k2 × level; ``se3``: bandwidth × level.
+
+A gain that *is* the knob (SMC's k, the networks' output) is not capped: beyond the physical
+limits it only saturates, which the fronts show.
 
 μ (the linear reaching term of the equivalent control, Table 4.3) is a declared choice, flown both
 ways for every family that has it: ``mu=zero`` (μ = 0 for all) and ``mu=table4.3`` (Table 4.3's
@@ -59,16 +62,23 @@ class Family:
 
 
 FAMILIES: tuple[Family, ...] = (
-    Family("smc", "smc", "k_scale", "SMC", "fixed gains k_i = level × k_SMC,i, capped at k_max,i"),
+    Family("smc", "smc", "k_scale", "SMC", "fixed gains k_i = level × k_SMC,i"),
     Family("asmc", "asmc", "zeta_scale", "ASMC", "leakage law ζ2,i × level, k_max,i physical"),
     Family(
         "arbfsmc-online", "arbfsmc-online", "gamma_scale", "ARBFSMC-online", "Γ × level, k_max,i physical"
     ),
-    Family("abpsmc", "abpsmc", "output_scale", "ABPSMC", "network output k × level, capped at k_max,i"),
-    Family("almsmc", "almsmc", "output_scale", "ALMSMC", "network output k × level, capped at k_max,i"),
-    Family("arbfsmc", "arbfsmc", "output_scale", "ARBFSMC", "network output k × level, capped at k_max,i"),
-    Family("stsmc", "stsmc", "gain_scale", "STSMC", "super-twisting gains × level"),
-    Family("se3", "se3", "gain_scale", "SE(3)", "PID/SE(3) gains × level", uses_mu=False),
+    Family("abpsmc", "abpsmc", "output_scale", "ABPSMC", "network output k × level"),
+    Family("almsmc", "almsmc", "output_scale", "ALMSMC", "network output k × level"),
+    Family("arbfsmc", "arbfsmc", "output_scale", "ARBFSMC", "network output k × level"),
+    Family("stsmc", "stsmc", "gain_scale", "STSMC", "super-twisting k1 × √level, k2 × level", uses_mu=False),
+    Family(
+        "se3",
+        "se3",
+        "gain_scale",
+        "SE(3)",
+        "bandwidth × level (kx, kR × level², kv, kw × level)",
+        uses_mu=False,
+    ),
 )
 FAMILY_BY_NAME: dict[str, Family] = {f.name: f for f in FAMILIES}
 #: The reference every variant is paired with: SMC at level 1 (the preset's k_SMC), same μ choice.
@@ -85,7 +95,8 @@ class Variant:
     "zero" | "table4.3" | "preset"; preset: base parameter set "digital" | "thesis"; law: ASMC's
     law ("thesis" = Eq. 4.71/4.79 as printed, "tracking", None = the preset's); cmd_filter_wn
     [rad/s] (None = the preset's); input_clamp: False = no controller saturation (thesis suite);
-    weights: network weight set "digital" | "thesis"; k_max: "physical" (adaptive ceilings from
+    weights: network weight set "digital" | "thesis" (None = the parameters'); k_max: "physical"
+    (adaptive ceilings from
     :func:`gain_limits`) or "preset"; params_text / params_name: a ``--params`` file's TOML text
     and its name (a user-defined variant, replacing ``preset``); tag: a label appended to the id
     (the thesis suite's timing).
@@ -100,7 +111,7 @@ class Variant:
     law: str | None = None
     cmd_filter_wn: float | None = None
     input_clamp: bool = True
-    weights: str = "digital"
+    weights: str | None = None
     k_max: str = "physical"
     params_text: str | None = None
     params_name: str | None = None
@@ -190,23 +201,24 @@ def thesis_variants(
 # Everything below adapts a Variant to quadlink.control's parameter API.
 
 
-def gain_limits(model: Any, preset: Any, rate: float, channels: Any) -> tuple[float, ...]:
-    """Per-channel k_max [channel units]: ``quadlink.control.limits.physical_gain_limits`` when the
-    control package has it; else the authority of the nominal vehicle (g·tan(max tilt) for x, y;
-    full thrust − weight for z; torque/inertia for φ, θ, ψ) capped by the no-ringing discrete-time
-    condition T·(μ + k/ε) ≤ 1 of each channel."""
+def gain_limits(model: Any, params: Any, rate: float, family: str = "asmc") -> tuple[float, ...]:
+    """Per-channel k_max [channel units] for the β, μ, ε of ``family``: ``quadlink.control.limits.
+    physical_gain_limits`` when the control package has it; else the authority of the nominal
+    vehicle (g·tan(max tilt) for x, y; full thrust − weight for z; torque/inertia for φ, θ, ψ)
+    capped by the no-ringing discrete-time condition T·(μ + k/ε) ≤ 1 of each channel."""
     try:
         from quadlink.control.limits import physical_gain_limits  # type: ignore[import-not-found]
     except ModuleNotFoundError:
         physical_gain_limits = None
     if physical_gain_limits is not None:
-        return tuple(float(k) for k in physical_gain_limits(model, preset, rate))
+        return tuple(float(g.k_max) for g in physical_gain_limits(model, params, rate, family))
     from quadlink.control.cascade import input_limits
 
+    channels = params.smc if family == "smc" else params.asmc
     u1, u2, u3, u4 = input_limits(model)
     authority = (
-        model.g * math.tan(preset.max_tilt),
-        model.g * math.tan(preset.max_tilt),
+        model.g * math.tan(params.max_tilt),
+        model.g * math.tan(params.max_tilt),
         u1 / model.mass - model.g,
         u2 / model.Ix,
         u3 / model.Iy,
@@ -219,34 +231,114 @@ def gain_limits(model: Any, preset: Any, rate: float, channels: Any) -> tuple[fl
 
 
 class _ScaledGain:
-    """A modulation gain scaled by ``scale`` and capped at ``k_max`` (offline network output scale)."""
+    """A modulation gain scaled by ``scale`` (offline network output scale, older parameter API)."""
 
-    def __init__(self, inner: Any, scale: float, k_max: float) -> None:
-        self.inner, self.scale, self.k_max = inner, scale, k_max
+    def __init__(self, inner: Any, scale: float) -> None:
+        self.inner, self.scale = inner, scale
 
     def reset(self) -> None:
         self.inner.reset()
 
     def update(self, t: float, dt: float, e: float, edot: float, s: float, u_l: float) -> float:
-        return min(self.scale * self.inner.update(t, dt, e, edot, s, u_l), self.k_max)
+        return self.scale * self.inner.update(t, dt, e, edot, s, u_l)
 
 
 def weights_file(weight_set: str, method: str) -> Path | None:
-    """The network file of a weight set ("digital": the default location; "thesis": the thesis
-    suite's set), or None when not shipped."""
+    """The network file of a weight set ("digital", "thesis": ``quadlink/control/weights/<set>/``),
+    or None when not shipped."""
     from quadlink.control import networks
 
-    if weight_set == "digital":
+    weights_dir = getattr(networks, "weights_dir", None)
+    if weights_dir is not None:
+        p = weights_dir(weight_set) / f"{method}.npz"
+    elif weight_set == "digital":
         p = networks.default_weights_dir() / f"{method}.npz"
     else:
         p = Path(networks.__file__).resolve().parent / "weights" / weight_set / f"{method}.npz"
     return p if p.is_file() else None
 
 
+def has_params_api() -> bool:
+    """Whether ``quadlink.control.params`` has the parameter-file API (ControllerParams)."""
+    from quadlink.control import params
+
+    return hasattr(params, "ControllerParams")
+
+
+def variant_params(v: Variant, rate: float, model: Any = None) -> Any:
+    """The ``ControllerParams`` of ``v`` at control rate ``rate`` [Hz]: the base (``--params`` text or
+    the preset), the μ choice (``with_mu``), the thesis-suite options, the adaptive ceilings
+    ``asmc.tracking.k_max`` from ``physical_gain_limits`` (``k_max="physical"``), then the knob
+    (``ControllerParams.scaled(controller, level)``)."""
+    from quadlink._toml import tomllib
+
+    from quadlink.control.params import TABLE_4_3_MU, get_preset, params_from_mapping
+    from quadlink.model import NominalModel
+
+    model = model or NominalModel()
+    if v.params_text is not None:
+        try:
+            p = params_from_mapping(tomllib.loads(v.params_text))
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"--params {v.params_name}: not valid TOML: {exc}") from None
+        except ValueError as exc:
+            raise ValueError(f"--params {v.params_name}: {str(exc).splitlines()[0]}") from None
+    else:
+        p = get_preset(v.preset)
+    if v.mu in MU_CHOICES:
+        p = p.with_mu(TABLE_4_3_MU if v.mu == "table4.3" else (0.0,) * 6)
+    values: dict[str, Any] = {}
+    if v.cmd_filter_wn is not None:
+        values["cmd_filter_wn"] = float(v.cmd_filter_wn)
+    if not v.input_clamp:
+        values["input_clamp"] = False
+    if v.weights is not None:
+        values["networks.weights"] = v.weights
+    if v.law is not None:
+        values["asmc.law"] = v.law
+    p = p.with_values(values) if values else p
+    if v.k_max == "physical":
+        lim = gain_limits(model, p, rate, "asmc")
+        k_min = p.asmc.tracking.k_min
+        p = p.with_values(
+            {"asmc.tracking.k_max": tuple(max(km, lo) for km, lo in zip(lim, k_min, strict=True))}
+        )
+    if v.knob:
+        p = p.scaled(v.controller, v.level)
+    return p
+
+
+def weight_set_of(v: Variant, rate: float = 250.0) -> str:
+    """The network weight set ``v`` flies ("digital" | "thesis")."""
+    if v.weights is not None:
+        return v.weights
+    if has_params_api():
+        return str(variant_params(v, rate).networks.weights)
+    return "digital"
+
+
+def _build_with_params(v: Variant, rate: float, model: Any) -> Any:
+    from quadlink.control import make_controller
+    from quadlink.model import NominalModel
+
+    model = model or NominalModel()
+    p = variant_params(v, rate, model)
+    ctrl = make_controller(v.controller, model, p)
+    if v.controller == "arbfsmc-online" and v.k_max == "physical":
+        # the online RBF's ceiling is stored with its weights; the fronts use the physical one
+        for law, km in zip(ctrl.laws, gain_limits(model, p, rate, "asmc"), strict=True):
+            gp = law.gain.params
+            law.gain.params = dataclasses.replace(gp, k_max=max(km, gp.eta))
+    return ctrl
+
+
 def build(v: Variant, rate: float, model: Any = None) -> Any:
     """The controller of ``v`` for control at ``rate`` [Hz] with the nominal ``model`` (default
     Table 4.1).  Raises ValueError (one line) when it cannot be built (unknown controller,
     weights not shipped, bad parameter file)."""
+    if has_params_api():
+        return _build_with_params(v, rate, model)
+    # --- until quadlink.control has ControllerParams: the preset objects of the older API
     from quadlink.control import make_controller
     from quadlink.control.cascade import CascadeController
     from quadlink.control.factory import controller_registry
@@ -273,22 +365,20 @@ def build(v: Variant, rate: float, model: Any = None) -> Any:
         )
     builder, family = reg[v.controller]
     channels = p.smc if family == "smc" else p.asmc
-    kmax = gain_limits(model, p, rate, channels)
+    kmax = gain_limits(model, p, rate, family)
     kw: dict[str, Any] = {}
     if v.controller == "asmc" and v.law:
         kw["law"] = v.law
     if v.controller in ("abpsmc", "almsmc", "arbfsmc", "arbfsmc-online"):
         from quadlink.control.networks import CONTROLLERS
 
-        f = weights_file(v.weights, CONTROLLERS[v.controller])
+        f = weights_file(v.weights or "digital", CONTROLLERS[v.controller])
         if f is None:
             raise ValueError(f"weight set {v.weights!r} has no {CONTROLLERS[v.controller]}.npz")
         kw["weights"] = str(f)
     level = v.level
-    if v.knob == "k_scale":
-        # above level 1 capped at k_max,i, but never below the preset's own gain (level 1 = the preset)
-        ks = tuple(min(level * k, max(k, km)) for k, km in zip(p.k_smc, kmax, strict=True))
-        p = dataclasses.replace(p, k_smc=ks)
+    if v.knob == "k_scale":  # the fixed gain is the knob itself: not capped (beyond the limits it saturates)
+        p = dataclasses.replace(p, k_smc=tuple(level * k for k in p.k_smc))
     elif v.knob == "zeta_scale" or (v.controller == "asmc" and v.k_max == "physical"):
         scale = level if v.knob == "zeta_scale" else 1.0
         p = dataclasses.replace(
@@ -305,7 +395,7 @@ def build(v: Variant, rate: float, model: Any = None) -> Any:
         for g, km in zip(gains, kmax, strict=True):
             g.params = dataclasses.replace(g.params, k_max=max(km, g.params.eta))
     if v.knob == "output_scale":
-        gains = [_ScaledGain(g, level, km) for g, km in zip(gains, kmax, strict=True)]
+        gains = [_ScaledGain(g, level) for g in gains]
     ctrl = CascadeController(
         model,
         channels,

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -100,7 +101,8 @@ def test_pareto_front_and_interpolation():
     # log-log linear between (2, 5) and (4, 2): at the geometric mid cost sqrt(8), IAE sqrt(10)
     assert interp_front(front, math.sqrt(8)) == pytest.approx(math.sqrt(10))
     assert interp_front(front, 2.0) == pytest.approx(5.0)
-    assert math.isnan(interp_front(front, 5.0)) and math.isnan(interp_front(front, 0.1))  # no extrapolation
+    assert interp_front(front, 5.0) == 2.0  # above the dearest level: the best IAE reached
+    assert math.isnan(interp_front(front, 0.1))  # below the cheapest level: nothing was flown that cheap
 
 
 def _family(scale: float, seeds: int, noise: float, rng: np.random.Generator) -> tuple[list, dict]:
@@ -128,9 +130,11 @@ def test_front_dominance_on_synthetic_data():
     mc, sc = _family(1.0, 10, 0.2, rng)
     md, sd = _family(1.0, 10, 0.2, rng)
     assert "lower" not in compare_fronts("c", "d", mc, md, sc, sd).verdicts
-    # no overlap in cost: nothing to compare
-    far = [Point(100.0, 1.0), Point(200.0, 0.5)]
-    assert compare_fronts("a", "far", ma, far, sa, {0: far}) is None
+    # compared from the larger cheapest cost up: A's front lies above a far better, dearer family's
+    far = [Point(100.0, 0.01), Point(200.0, 0.005)]
+    g_far = compare_fronts("a", "far", ma, far, sa, dict.fromkeys(range(10), far))
+    assert g_far.cost[0] == pytest.approx(100.0) and set(g_far.verdicts) == {"higher"}
+    assert compare_fronts("a", "none", ma, [], sa, {}) is None
 
 
 def test_crossing_fronts_and_lowest_segments():
@@ -167,28 +171,43 @@ def test_claim_verdicts():
 # ----------------------------------------------------------------------------------- variants
 
 
+def _k_smc(p):
+    return tuple(getattr(p, "k_smc", None) or p.smc.k)
+
+
 def test_variants_take_ceilings_from_physics_not_from_smc():
     model = NominalModel()
     p = get_preset("digital")
-    kmax = gain_limits(model, p, 250.0, p.asmc)
-    assert kmax[0] == pytest.approx(9.81 * math.tan(math.radians(35.0)), rel=1e-3)  # tilt authority
-    assert kmax[0] > 3 * p.k_smc[0]  # far above SMC's fixed gain
+    kmax = gain_limits(model, p, 250.0, "asmc")
+    tilt = 9.81 * math.tan(math.radians(35.0))
+    assert 2 * _k_smc(p)[0] < kmax[0] <= tilt + 1e-9  # far above SMC's fixed gain, within the authority
     asmc = build(ASMC, 250.0, model)
-    assert [g.k_max for g in asmc.gains] == pytest.approx(
-        [max(k, q.k_min) for k, q in zip(kmax, p.tracking_law, strict=True)]
-    )
+    ceilings = [law.gain.k_max for law in asmc.laws]
+    assert ceilings == pytest.approx([max(k, law.gain.k_min) for k, law in zip(kmax, asmc.laws, strict=True)])
     smc1 = build(SMC, 250.0, model)
-    assert [g.k for g in smc1.gains] == list(p.k_smc)  # level 1 is the preset
+    assert [law.gain.k for law in smc1.laws] == list(_k_smc(p))  # level 1 is the preset
     smc4 = build(Variant("smc", "smc", "k_scale", 4.0, "zero"), 250.0, model)
-    ks = [g.k for g in smc4.gains]
-    assert ks[0] == pytest.approx(kmax[0]) and ks[3] == pytest.approx(kmax[3])  # capped: tilt, T·k/ε ≤ 1
-    smc2 = build(Variant("smc", "smc", "k_scale", 2.0, "zero"), 250.0, model)
-    assert smc2.gains[3].k == pytest.approx(2 * p.k_smc[3])  # below the ceiling: not capped
+    assert [law.gain.k for law in smc4.laws] == pytest.approx([4 * k for k in _k_smc(p)])  # the knob itself
     mu = build(Variant("asmc", "asmc", "zeta_scale", 2.0, "table4.3"), 250.0, model)
     assert [law.mu for law in mu.laws] == list(MU_TABLE_4_3)
-    assert mu.gains[0].zeta2 == pytest.approx(2 * p.tracking_law[0].zeta2)
+    assert mu.laws[0].gain.zeta2 == pytest.approx(2 * asmc.laws[0].gain.zeta2)
+
+
+def test_thesis_variants_fly_without_input_clamp():
+    """Thesis suite: Table 4.2's SMC with the 30 rad/s filter asks for more roll torque than the
+    rotors can give, and gets it (no controller clamp); the digital SMC is clamped."""
+    from quadlink.control.cascade import input_limits
+    from quadlink.reference import make_reference
+
+    model = NominalModel()
     th = build(thesis_variants(("smc",), 30.0, "250Hz")[0], 250.0, model)
-    assert th.limits == (math.inf,) * 4 and th.phi_filter.wn == 30.0  # no input clamp, ω_n 30
+    assert th.phi_filter.wn == 30.0
+    ref = make_reference("hover").sample(1.0)
+    state = np.zeros(12)
+    state[4], state[6] = ref.pos[2], 0.5  # 0.5 rad of roll error
+    u2_max = input_limits(model)[1]
+    assert abs(th.update(0.0, state, ref).u[1]) > 1.2 * u2_max
+    assert abs(build(SMC, 250.0, model).update(0.0, state, ref).u[1]) <= u2_max + 1e-12
 
 
 def test_fronts_variants_and_references():
@@ -529,3 +548,18 @@ def test_cells_group_by_scenario_and_variant():
         [_result("lumped", SMC, 0, 1.0), _result("lumped", SMC, 1, 2.0), _result("nominal", SMC, 0, 1.0)]
     )
     assert set(cells) == {"lumped", "nominal"} and cells["lumped"][SMC.id].seeds == [0, 1]
+
+
+def test_results_page_has_a_marker_for_every_generated_block(fronts_run):
+    """docs/results.md is rendered from the committed runs: each block a suite renders (full μ views
+    included) and the cross-suite claims block has its marker on the page."""
+    _, out = fronts_run
+    s = json.loads((out / "summary.json").read_text())
+    s["header"]["settings"]["mu"] = ["zero", "table4.3"]  # the full run's views
+    compare_frontsuite.analyse(s)
+    names = set(compare.render_blocks(s)) | {"claims-both"}
+    names |= {f"thesis-{b}" for b in ("command", "conditions", "claims", "failures")}
+    names |= {f"thesis-{k}-{tag}" for k in ("table", "effort") for tag, _, _ in compare_thesis.THESIS_TIMINGS}
+    page = (Path(__file__).resolve().parents[1] / "docs" / "results.md").read_text()
+    missing = [n for n in sorted(names) if f"<!-- generated:{n} -->" not in page]
+    assert not missing
