@@ -268,10 +268,14 @@ def _plan_fronts(
     if args.families and missing:  # asked for by name: every one must fly
         raise UsageError("; ".join(f"{n}: {why}" for n, why in missing.items()))
     variants = [v for v in variants if v.controller not in missing]
-    for name, text in params:
+    for name, text in params:  # a parameter file is a variant of its own: the file's values, μ included
         for f in ("smc", "asmc"):
             fam = FAMILY_BY_NAME[f]
-            variants.append(Variant(f, fam.controller, mu=mus[0], params_text=text, params_name=name))
+            v = Variant(f, fam.controller, params_text=text, params_name=name, k_max="preset")
+            _, why = buildable([v], rate)
+            if why:
+                raise UsageError(next(iter(why.values())))
+            variants.append(v)
     seeds = args.seeds or (fronts.QUICK_SEEDS if args.quick else fronts.DEFAULT_SEEDS)
     duration = args.duration or (fronts.QUICK_DURATION if args.quick else 100.0)
     specs = fronts.plan(names, variants, seeds, duration, rate, args.mavlink, traces=not args.no_plots)

@@ -116,22 +116,41 @@ def family_points(
     return pareto_front(means), {s: pareto_front(p) for s, p in per_seed.items()}, excluded
 
 
+def relative_points(
+    sc: dict[str, Any], e: dict[str, Any], view: str, figure: str, cost: str
+) -> tuple[Point, dict[int, Point]] | None:
+    """(seed-averaged point, seed → point) of one variant entry, each seed's (cost, figure) divided
+    by that seed's SMC reference run's; None when the variant failed a run or nothing is left."""
+    ref = reference_entry(sc, view)
+    if ref is None or e["n_runs"] == 0 or e["n_ok"] < e["n_runs"]:
+        return None
+    rx, ry = _per_seed(ref, cost), _per_seed(ref, figure)
+    xs, ys = _per_seed(e, cost), _per_seed(e, figure)
+    vid = e["variant"]["id"]
+    pts = {
+        s: Point(xs[s] / rx[s], ys[s] / ry[s], vid)
+        for s in xs
+        if s in rx and all(np.isfinite([xs[s], ys[s], rx[s], ry[s]])) and min(xs[s], ys[s], rx[s], ry[s]) > 0
+    }
+    if not pts:
+        return None
+    lx = np.log([p.cost for p in pts.values()])
+    ly = np.log([p.iae for p in pts.values()])
+    return Point(float(np.exp(lx.mean())), float(np.exp(ly.mean())), vid), pts
+
+
 def level_points(
     sc: dict[str, Any], family: str, view: str, figure: str = "tracking", cost: str = "chattering"
 ) -> tuple[list[Point], dict[int, list[Point]], list[str]]:
     """(seed-averaged point of every level, seed → that seed's points, excluded variant ids).
 
     Coordinates are *relative to the same seed's SMC reference* (level 1, same μ view): cost and
-    figure of each run divided by the reference run's.  The seed-to-seed change of the scenario
-    (a stronger disturbance costs every controller more) then cancels, the per-seed fronts lie on
-    top of each other, and a front comparison at equal cost is paired by construction.  The
-    seed-averaged point of a level is the geometric mean of its per-seed points.  A level with a
-    failed run is excluded; a seed whose reference run failed is dropped."""
+    figure of each run divided by the reference run's (:func:`relative_points`).  The seed-to-seed
+    change of the scenario (a stronger disturbance costs every controller more) then cancels, the
+    per-seed fronts lie on top of each other, and a front comparison at equal cost is paired by
+    construction.  The seed-averaged point of a level is the geometric mean of its per-seed points.
+    A level with a failed run is excluded; a seed whose reference run failed is dropped."""
     mu = _view_mu(view, family)
-    ref = reference_entry(sc, view)
-    if ref is None:
-        return [], {}, []
-    rx, ry = _per_seed(ref, cost), _per_seed(ref, figure)
     means: list[Point] = []
     per_seed: dict[int, list[Point]] = {}
     excluded: list[str] = []
@@ -139,25 +158,13 @@ def level_points(
         v = e["variant"]
         if v["family"] != family or v["mu"] != mu or v.get("params_name"):
             continue
-        if e["n_runs"] == 0 or e["n_ok"] < e["n_runs"]:
+        got = relative_points(sc, e, view, figure, cost)
+        if got is None:
             excluded.append(vid)
             continue
-        xs, ys = _per_seed(e, cost), _per_seed(e, figure)
-        pts = {
-            s: (xs[s] / rx[s], ys[s] / ry[s])
-            for s in xs
-            if s in rx
-            and all(np.isfinite([xs[s], ys[s], rx[s], ry[s]]))
-            and min(xs[s], ys[s], rx[s], ry[s]) > 0
-        }
-        if not pts:
-            excluded.append(vid)
-            continue
-        lx = np.log([p[0] for p in pts.values()])
-        ly = np.log([p[1] for p in pts.values()])
-        means.append(Point(float(np.exp(lx.mean())), float(np.exp(ly.mean())), vid))
-        for s, (xv, yv) in pts.items():
-            per_seed.setdefault(s, []).append(Point(xv, yv, vid))
+        means.append(got[0])
+        for s, pnt in got[1].items():
+            per_seed.setdefault(s, []).append(pnt)
     return means, per_seed, excluded
 
 
@@ -491,6 +498,18 @@ def plot_fronts(summary: dict[str, Any], out_dir: Path) -> list[Path]:
                             ms=4,
                             label=_label(f) + (f" ({len(excluded)} excluded)" if excluded else ""),
                         )
+                for e in sc["variants"].values():  # --params variants: stars
+                    if e["variant"].get("params_name"):
+                        got = relative_points(sc, e, view, "tracking", cost)
+                        if got is not None:
+                            ax.scatter(
+                                [got[0].cost],
+                                [got[0].iae],
+                                marker="*",
+                                s=80,
+                                color="k",
+                                label=f"{e['variant']['id']} (--params)",
+                            )
                 ax.set_xscale("log")
                 ax.set_yscale("log")
                 for axis in (ax.xaxis, ax.yaxis):

@@ -162,9 +162,10 @@ def fronts_variants(
 
 
 def reference_of(v: Variant) -> Variant:
-    """The SMC reference a variant is paired with (SMC, level 1, same μ choice and base)."""
+    """The SMC reference a fronts-suite variant is paired with: SMC at level 1 with the same μ
+    choice (μ = 0 for families without μ and for ``--params`` variants, whose μ is their file's)."""
     fam = FAMILY_BY_NAME[REFERENCE_FAMILY]
-    mu = v.mu if v.mu in MU_CHOICES else MU_PRESET
+    mu = v.mu if v.mu in MU_CHOICES else MU_CHOICES[0]
     if v.family in FAMILY_BY_NAME and not FAMILY_BY_NAME[v.family].uses_mu:
         mu = MU_CHOICES[0]
     return Variant(fam.name, fam.controller, fam.knob, REFERENCE_LEVEL, mu, v.preset)

@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from gains.compare_variants import Variant, build
+from gains.compare_variants import Variant, build, has_params_api, variant_params
 from gains.scenarios import SCENARIOS, Scenario, write_vehicle_file
 
 log = logging.getLogger(__name__)
@@ -222,12 +222,20 @@ def fly_inprocess(
 
 
 def demo_args(
-    controller: str, duration: float, rate: float, preset: str, log: str, vehicle_args: list[str]
+    controller: str,
+    duration: float,
+    rate: float,
+    preset: str,
+    log: str,
+    vehicle_args: list[str],
+    params_file: str | None = None,
 ) -> Any:
     """``quadlink demo`` options (parsed by quadlink's own CLI parser, so every default is its own):
-    the thesis trajectory, actuator output, Table 4.1 nominal model, quiet."""
+    the thesis trajectory, actuator output, Table 4.1 nominal model, quiet; the controller's
+    parameters from ``preset`` or, when given, ``params_file`` (``--params``)."""
     from quadlink.cli import build_parser
 
+    chosen = ["--params", params_file] if params_file else ["--preset", preset]
     argv = [
         "demo",
         "--traj",
@@ -236,8 +244,7 @@ def demo_args(
         repr(float(duration)),
         "--rate",
         repr(float(rate)),
-        "--preset",
-        preset,
+        *chosen,
         "--quiet",
         "--log",
         log,
@@ -245,6 +252,23 @@ def demo_args(
     args = build_parser().parse_args(argv)
     args.ctrl = controller  # after parsing: the CLI's --ctrl choices do not list every registered controller
     return args
+
+
+def demo_supports(option: str) -> bool:
+    """Whether ``quadlink demo`` has the command-line option (e.g. ``--params``)."""
+    import argparse
+
+    from quadlink.cli import build_parser
+
+    for action in build_parser()._actions:
+        if isinstance(action, argparse._SubParsersAction) and "demo" in action.choices:
+            return any(option in a.option_strings for a in action.choices["demo"]._actions)
+    return False
+
+
+def is_plain(v: Variant) -> bool:
+    """A variant that is just a preset (``quadlink demo --preset`` flies it as it is)."""
+    return v == Variant(v.family, v.controller, preset=v.preset, k_max=v.k_max, tag=v.tag)
 
 
 def vehicle_supports(option: str) -> bool:
@@ -283,15 +307,21 @@ def _fly_mavlink(spec: RunSpec, sc: Scenario) -> tuple[Any, dict[str, str], np.n
     from quadlink.demo import demo
 
     v = spec.variant
-    if v.knob or v.mu != "preset" or v.params_text is not None or not v.input_clamp:
-        raise ValueError(f"variant {v.id} cannot be flown over MAVLink here (only plain presets)")
     with tempfile.TemporaryDirectory(prefix="quadlink-compare-") as tmp:
+        params_file = None
+        if not is_plain(v):
+            if not (has_params_api() and demo_supports("--params")):
+                raise ValueError(f"variant {v.id} needs `quadlink demo --params`, not in this version")
+            params_file = str(Path(tmp) / "params.toml")
+            Path(params_file).write_text(variant_params(v, spec.rate).to_toml())
         vfile = write_vehicle_file(sc, spec.seed, Path(tmp) / "vehicle.toml")
         truth_log = Path(tmp) / "truth.npz"
         vargs = [f"--vehicle={vfile}", "--quiet"]
         if vehicle_supports("--truth-log"):
             vargs.append(f"--truth-log={truth_log}")
-        args = demo_args(v.controller, spec.duration, spec.rate, v.preset, str(Path(tmp) / "log"), vargs)
+        args = demo_args(
+            v.controller, spec.duration, spec.rate, v.preset, str(Path(tmp) / "log"), vargs, params_file
+        )
         result = demo(args, out=io.StringIO())
         rec = result.record
         if rec is None or len(rec) == 0:

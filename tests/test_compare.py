@@ -563,3 +563,53 @@ def test_results_page_has_a_marker_for_every_generated_block(fronts_run):
     page = (Path(__file__).resolve().parents[1] / "docs" / "results.md").read_text()
     missing = [n for n in sorted(names) if f"<!-- generated:{n} -->" not in page]
     assert not missing
+
+
+def test_params_file_round_trip(tmp_path, capsys):
+    """``--params FILE``: a parameter file is a variant of its own; it is flown with its values and
+    summary.json names it; a bad file is a one-line error naming the key, before any flight."""
+    from gains.compare_variants import has_params_api
+
+    if not has_params_api():
+        pytest.skip("quadlink.control.params has no ControllerParams on this checkout")
+    p = get_preset("digital").with_values({"smc.k": (3.0, 3.0, 10.0, 50.0, 50.0, 20.0)})
+    f = tmp_path / "stiff.toml"
+    f.write_text(p.to_toml())
+    out = tmp_path / "out"
+    argv = [
+        "--families",
+        "smc",
+        "--levels",
+        "1",
+        "--mu",
+        "zero",
+        "--scenarios",
+        "lumped",
+        "--seeds",
+        "2",
+        "--duration",
+        "2",
+        "--params",
+        str(f),
+        "--no-plots",
+        "--quiet",
+        "--out",
+        str(out),
+    ]
+    assert compare.main(argv) == 0
+    s = json.loads((out / "summary.json").read_text())
+    var = s["scenarios"]["lumped"]["variants"]
+    e = var["smc[stiff]"]
+    assert e["variant"]["params_name"] == "stiff" and e["n_ok"] == 2
+    assert e["vs_smc"]["reference"] == "smc@k_scale=1/mu=zero"
+    assert (
+        build(Variant("smc", "smc", params_text=f.read_text(), params_name="stiff"), 250.0).laws[0].gain.k
+        == 3.0
+    )
+    assert s["header"]["settings"]["params"] == ["stiff"]
+    bad = tmp_path / "bad.toml"
+    bad.write_text('base = "digital"\n[smc]\nkk = [1, 2, 3, 4, 5, 6]\n')
+    capsys.readouterr()
+    rc = compare.main([*argv[:-4], "--params", str(bad), "--quiet", "--out", str(tmp_path / "never")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "kk" in err and len(err.splitlines()) == 1
