@@ -394,6 +394,8 @@ def inprocess_rows(r: dict[str, Any]) -> list[Row]:
 
 
 def _time_us(fn: Any, repeat: int) -> float:
+    """Best of 3 mean call times [µs].  (gains.bench_nets, the training helper's module, has the same
+    few lines; kept here so that this report does not depend on that module's private names.)"""
     fn()  # warm-up
     best = float("inf")
     for _ in range(3):

@@ -85,6 +85,15 @@ class Claim:
     comparisons: tuple[Comparison, ...]
     cost: str = "chattering"
 
+    def header(self) -> dict[str, str]:
+        """The claim's key, text, place and the thesis's own support (summary.json)."""
+        return {
+            "key": self.key,
+            "text": self.text,
+            "where": self.where,
+            "thesis_table_6_1": self.thesis_support(),
+        }
+
     def thesis_support(self) -> str:
         """ "yes" / "no" from Table 6.1's IAE values, or "figures only"."""
         vals = []

@@ -251,13 +251,7 @@ def analyse(summary: dict[str, Any]) -> None:
     summary["fronts"] = fronts
     claims = []
     for cl in CLAIMS:
-        row: dict[str, Any] = {
-            "key": cl.key,
-            "text": cl.text,
-            "where": cl.where,
-            "thesis_table_6_1": cl.thesis_support(),
-            "views": {},
-        }
+        row: dict[str, Any] = {**cl.header(), "views": {}}
         for view in views_of(summary):
             per_sc = {}
             for name, sc in summary["scenarios"].items():

@@ -14,6 +14,7 @@ Markdown blocks (so a committed run directory can be re-rendered without flying)
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from typing import Any
 
 from gains.compare_analysis import AXES, INPUTS, fmt, fmt_paired, md_table, paired_entries
@@ -57,13 +58,7 @@ def analyse(summary: dict[str, Any]) -> None:
     sc = summary["scenarios"].get(SCENARIO)
     claims = []
     for cl in CLAIMS:
-        row: dict[str, Any] = {
-            "key": cl.key,
-            "text": cl.text,
-            "where": cl.where,
-            "thesis_table_6_1": cl.thesis_support(),
-            "timings": {},
-        }
+        row: dict[str, Any] = {**cl.header(), "timings": {}}
         for tag, _, _ in THESIS_TIMINGS:
             if sc is None:
                 row["timings"][tag] = {"verdict": "not checkable", "counts": {}}
@@ -103,24 +98,29 @@ def _label(entry: dict[str, Any]) -> str:
     return name + (f" ({failed}/{entry['n_runs']} failed)" if failed else "")
 
 
+def _grouped(
+    summary: dict[str, Any], tag: str, groups: tuple[str, ...]
+) -> Iterator[tuple[str, bool, str, dict[str, Any]]]:
+    """(group, first row of the group?, controller, entry) for each group (axis or input) and each
+    flown controller of one timing, in Table 6.1's order."""
+    var = summary["scenarios"][SCENARIO]["variants"]
+    for g in groups:
+        flown = [(c, var[_vid(c, tag)]) for c in THESIS_CONTROLLERS if _vid(c, tag) in var]
+        for i, (c, e) in enumerate(flown):
+            yield g, i == 0, c, e
+
+
 def table_6_1(summary: dict[str, Any], tag: str) -> str:
     """Table 6.1's layout for one timing: per axis and controller the absolute IAE, ITAE, RMSE
     (mean ± sample std over seeds, true state), each ratio to SMC with its 95 % paired CI, and the
     thesis's ratio beside it."""
-    var = summary["scenarios"][SCENARIO]["variants"]
     rows = []
-    for a in AXES:
-        first = True
-        for c in THESIS_CONTROLLERS:
-            e = var.get(_vid(c, tag))
-            if e is None:
-                continue
-            row = [("Yaw" if a == "yaw" else a.upper()) if first else "", _label(e)]
-            first = False
-            for m in TABLE_METRICS:
-                th = thesis_ratio(a, c, m)
-                row += [_abs(e, "truth", a, m), fmt_paired(_pair(e, f"{m}.{a}")), fmt(th, 3) if th else "—"]
-            rows.append(row)
+    for a, first, c, e in _grouped(summary, tag, AXES):
+        row = [("Yaw" if a == "yaw" else a.upper()) if first else "", _label(e)]
+        for m in TABLE_METRICS:
+            th = thesis_ratio(a, c, m)
+            row += [_abs(e, "truth", a, m), fmt_paired(_pair(e, f"{m}.{a}")), fmt(th, 3) if th else "—"]
+        rows.append(row)
     head = ["Axis", "Controller"]
     for m in TABLE_METRICS:
         head += [m, f"{m}/SMC [95 % CI]", f"thesis {m}/SMC"]
@@ -129,19 +129,12 @@ def table_6_1(summary: dict[str, Any], tag: str) -> str:
 
 def effort_table(summary: dict[str, Any], tag: str) -> str:
     """Per input and controller: ∫U² dt and Σ|ΔU| (absolute, and ratio to SMC with its paired CI)."""
-    var = summary["scenarios"][SCENARIO]["variants"]
     rows = []
-    for u in INPUTS:
-        first = True
-        for c in THESIS_CONTROLLERS:
-            e = var.get(_vid(c, tag))
-            if e is None:
-                continue
-            row = [u if first else "", _label(e)]
-            first = False
-            for m in ("int_U2", "chattering"):
-                row += [_abs(e, "inputs", u, m), fmt_paired(_pair(e, f"{m}.{u}"))]
-            rows.append(row)
+    for u, first, _, e in _grouped(summary, tag, INPUTS):
+        row = [u if first else "", _label(e)]
+        for m in ("int_U2", "chattering"):
+            row += [_abs(e, "inputs", u, m), fmt_paired(_pair(e, f"{m}.{u}"))]
+        rows.append(row)
     return md_table(
         ["Input", "Controller", "∫U² dt", "∫U²/SMC [95 % CI]", "Σ|ΔU|", "Σ|ΔU|/SMC [95 % CI]"], rows
     )

@@ -371,23 +371,16 @@ def test_render_from_a_committed_run_directory(fronts_run, tmp_path):
     assert (out / "summary.md").read_text() == before  # rendering is a pure function of summary.json
 
 
+def _summary_of(argv: list[str], out: Path) -> dict:
+    """Run ``quadlink compare ARGV --quiet --out OUT`` (it must succeed) and read its summary.json."""
+    assert compare.main([*argv, "--quiet", "--out", str(out)]) == 0
+    return json.loads((out / "summary.json").read_text())
+
+
 def test_thesis_quick_end_to_end(tmp_path):
     out = tmp_path / "thesis"
-    argv = [
-        "--suite",
-        "thesis",
-        "--quick",
-        "--controllers",
-        "smc,asmc",
-        "--duration",
-        "0.3",
-        "--quiet",
-        "--no-plots",
-        "--out",
-        str(out),
-    ]
-    assert compare.main(argv) == 0
-    s = json.loads((out / "summary.json").read_text())
+    argv = ["--suite", "thesis", "--quick", "--controllers", "smc,asmc", "--duration", "0.3", "--no-plots"]
+    s = _summary_of(argv, out)
     sc = s["scenarios"][compare_thesis.SCENARIO]
     assert set(sc["variants"]) == {"smc/T=1e-4s", "asmc/T=1e-4s", "smc/250Hz", "asmc/250Hz"}
     assert sc["variants"]["asmc/250Hz"]["variant"]["law"] == "thesis"
@@ -576,28 +569,9 @@ def test_params_file_round_trip(tmp_path, capsys):
     f = tmp_path / "stiff.toml"
     f.write_text(p.to_toml())
     out = tmp_path / "out"
-    argv = [
-        "--families",
-        "smc",
-        "--levels",
-        "1",
-        "--mu",
-        "zero",
-        "--scenarios",
-        "lumped",
-        "--seeds",
-        "2",
-        "--duration",
-        "2",
-        "--params",
-        str(f),
-        "--no-plots",
-        "--quiet",
-        "--out",
-        str(out),
-    ]
-    assert compare.main(argv) == 0
-    s = json.loads((out / "summary.json").read_text())
+    argv = ["--families", "smc", "--levels", "1", "--mu", "zero", "--scenarios", "lumped", "--seeds", "2"]
+    argv += ["--duration", "2", "--params", str(f), "--no-plots"]
+    s = _summary_of(argv, out)
     var = s["scenarios"]["lumped"]["variants"]
     e = var["smc[stiff]"]
     assert e["variant"]["params_name"] == "stiff" and e["n_ok"] == 2
@@ -610,6 +584,6 @@ def test_params_file_round_trip(tmp_path, capsys):
     bad = tmp_path / "bad.toml"
     bad.write_text('base = "digital"\n[smc]\nkk = [1, 2, 3, 4, 5, 6]\n')
     capsys.readouterr()
-    rc = compare.main([*argv[:-4], "--params", str(bad), "--quiet", "--out", str(tmp_path / "never")])
+    rc = compare.main([*argv, "--params", str(bad), "--quiet", "--out", str(tmp_path / "never")])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and "kk" in err and len(err.splitlines()) == 1
