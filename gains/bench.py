@@ -528,20 +528,25 @@ def lm_anchor_epoch(X: np.ndarray, y: np.ndarray, hidden: int = 16, seed: int = 
     return time.perf_counter() - t0
 
 
-#: The training data set ``quadlink train`` writes (not in git); its x-channel training split is
-#: timed when it is there, otherwise a synthetic regression of the same shape.
-DATASET = Path(__file__).resolve().parent / "data" / "dataset.npz"
+#: The training data sets ``quadlink train`` writes (not in git); the first one present has its
+#: x-channel training split timed, otherwise a synthetic regression of the same shape.
+DATASETS = tuple(Path(__file__).resolve().parent / "data" / n for n in ("digital.npz", "dataset.npz"))
 
 
 def _training_data(n: int) -> tuple[np.ndarray, np.ndarray, str]:
-    if DATASET.is_file():
-        from gains.dataset import load
-        from gains.fit import fit_normalisation
+    for path in DATASETS:
+        if not path.is_file():
+            continue
+        try:
+            from gains.dataset import load
+            from gains.fit import fit_normalisation
 
-        cd = load(DATASET).channels["x"]
-        if len(cd.y_train) >= n:
-            norm = fit_normalisation(cd)
-            return norm.inputs(cd.X_train[:n]), norm.targets(cd.y_train[:n]), "dataset.npz, channel x"
+            cd = load(path).channels["x"]
+            if len(cd.y_train) >= n:
+                norm = fit_normalisation(cd)
+                return norm.inputs(cd.X_train[:n]), norm.targets(cd.y_train[:n]), f"{path.name}, channel x"
+        except (ImportError, AttributeError, KeyError, OSError, ValueError):
+            continue  # a data set of another format: time the synthetic one
     rng = np.random.default_rng(0)
     X = rng.uniform(-1, 1, size=(n, 2))
     y = np.tanh(2 * X[:, 0]) * np.cos(X[:, 1]) + 0.1 * rng.standard_normal(n)
@@ -563,32 +568,49 @@ def bench_train(n: int) -> dict[str, Any]:
     res["bp_epoch_s"] = log.seconds / max(log.epochs, 1)
     _, log = train_lm(X, y, Xv, yv, LMConfig(max_epochs=3, max_fail=100), seed=0)
     res["lm_epoch_s"] = log.seconds / max(log.epochs, 1)
+    try:  # the trainer's six channels in one batched model, when it has one
+        from gains.lm import train_lm_batched
+    except ImportError:
+        pass
+    else:
+        t0 = time.perf_counter()
+        out = train_lm_batched(
+            [X] * 6, [y] * 6, [Xv] * 6, [yv] * 6, LMConfig(max_epochs=3, max_fail=100), list(range(6))
+        )
+        epochs = max(log.epochs for _, log in out)
+        res["lm6_epoch_s_per_net"] = (time.perf_counter() - t0) / max(epochs, 1) / 6
     lm_anchor_epoch(X[:1000], y[:1000])  # warm-up (BLAS)
     res["anchor_epoch_s"] = min(lm_anchor_epoch(X, y) for _ in range(2))
     res["training_report"] = training_report_minutes()
     return res
 
 
-def training_report_minutes() -> float | None:
-    """Total wall minutes of the last full ``quadlink train`` run, when its report records it."""
-    for d in (
+def training_report_minutes() -> tuple[float, str] | None:
+    """(wall minutes, which report) of the last ``quadlink train`` run that trained all three
+    methods, from its ``report.json`` (``provenance.wall_seconds``), when a shipped report has it."""
+    roots = (
         Path(__file__).resolve().parents[1] / "quadlink" / "control" / "weights",
         Path(__file__).resolve().parent / "weights",
-    ):
-        for f in sorted(d.glob("**/report.json")):
+    )
+    best: tuple[float, str] | None = None
+    for root in roots:
+        for f in sorted(root.glob("**/report.json")):
             try:
                 rep = json.loads(f.read_text())
             except (OSError, ValueError):
                 continue
-            for key in ("wall_s", "total_wall_s", "seconds"):
-                if isinstance(rep.get(key), (int, float)):
-                    return float(rep[key]) / 60.0
-    return None
+            wall = rep.get("provenance", {}).get("wall_seconds") if isinstance(rep, dict) else None
+            if not isinstance(wall, (int, float)) or set(rep.get("methods", {})) < {"bp", "lm", "rbf"}:
+                continue
+            if best is None or wall / 60.0 > best[0]:
+                best = (wall / 60.0, str(f.relative_to(root.parent)))
+    return best
 
 
 def train_rows(r: dict[str, Any]) -> list[Row]:
     a = r["anchor_epoch_s"]
-    mins = r.get("training_report")
+    rep = r.get("training_report")
+    mins = rep[0] if rep else None
     rows = [
         Row(
             "train",
@@ -600,6 +622,22 @@ def train_rows(r: dict[str, Any]) -> list[Row]:
             "s",
             r["bp_epoch_s"] / a,
             note=r["data"],
+        ),
+        *(
+            [
+                Row(
+                    "train",
+                    "LM epoch, six channels batched, per network",
+                    r["lm6_epoch_s_per_net"],
+                    "s",
+                    "analytic-J LM epoch (numpy)",
+                    a,
+                    "s",
+                    r["lm6_epoch_s_per_net"] / a,
+                )
+            ]
+            if "lm6_epoch_s_per_net" in r
+            else []
         ),
         Row(
             "train",
@@ -620,7 +658,7 @@ def train_rows(r: dict[str, Any]) -> list[Row]:
             "min",
             target=f"≤ {TARGET_TRAIN_MIN:g} min",
             met=None if mins is None else mins <= TARGET_TRAIN_MIN,
-            note="" if mins is not None else "no training report with a wall time: not measured",
+            note=f"from {rep[1]}" if rep else "no training report with a wall time: not measured",
         )
     )
     return rows
