@@ -260,7 +260,14 @@ def _plan_fronts(
     levels = args.levels or (QUICK_LEVELS if args.quick else LEVELS)
     rate = 250.0
     variants = fronts_variants(fams, levels, mus)
-    missing: dict[str, str] = {}
+    from quadlink.control import controller_names
+
+    known = set(controller_names())
+    absent = sorted({v.controller for v in variants} - known)  # not in this version's registry at all
+    if args.families and absent:
+        raise UsageError(f"{', '.join(absent)}: not a controller of this version")
+    variants = [v for v in variants if v.controller in known]
+    missing: dict[str, str] = {}  # registered but cannot be built here (e.g. weights not shipped)
     for f in dict.fromkeys(v.family for v in variants):
         v0 = next(v for v in variants if v.family == f)
         _, why = buildable([v0], rate)
@@ -289,6 +296,7 @@ def _plan_fronts(
         "duration": duration,
         "rate": rate,
         "missing": missing,
+        "absent": absent,
         "params": [n for n, _ in params],
     }
     return specs, settings

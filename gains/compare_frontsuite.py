@@ -284,6 +284,8 @@ def settings_text(summary: dict[str, Any]) -> str:
     ]
     missing = h.get("missing", {})
     text = md_table(["Family", "knob", "what the knob does", "levels", "μ choices"], rows)
+    if h.get("absent"):
+        text += f"\n\nNot controllers of the version that ran: {', '.join(h['absent'])}."
     if missing:
         text += "\n\nNot flown (could not be built here): " + "; ".join(
             f"{k} — {v}" for k, v in missing.items()
