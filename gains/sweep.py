@@ -281,21 +281,26 @@ def vehicle_supports(option: str) -> bool:
 
 
 def attach_truth(rec: Any, truth_log: Path) -> bool:
-    """Fill ``rec.truth`` from a ``sim-vehicle --truth-log`` file (arrays ``t`` [s] vehicle time,
-    ``state`` (N, 12)): each record step (flight time τ = t − meta t0) gets the truth row of the
-    same vehicle time.  False (truth left NaN) when the file is missing or does not cover the flight."""
+    """Fill ``rec.truth`` from a ``sim-vehicle --truth-log`` file: each record step (flight time
+    τ, vehicle time τ + meta ``t0``, which over MAVLink is the telemetry's ``time_boot_ms``) gets the
+    true state the log holds for that millisecond (the last row with it, of the last boot).  False,
+    with the truth left NaN, when the file is missing, unreadable or lacks a row for some step."""
     try:
         with np.load(truth_log, allow_pickle=False) as z:
-            tt, st = np.asarray(z["t"], dtype=float), np.asarray(z["state"], dtype=float)
+            ms = np.asarray(z["time_boot_ms"], dtype=np.int64)
+            st = np.asarray(z["state"], dtype=float)
+            boot = np.asarray(z["boot"], dtype=np.int64) if "boot" in z.files else np.zeros(len(ms), np.int64)
     except (OSError, KeyError, ValueError) as exc:
         log.warning("truth log %s unusable: %s", truth_log, exc)
         return False
-    if len(tt) == 0 or len(rec) == 0:
+    if len(ms) == 0 or len(rec) == 0 or st.shape != (len(ms), 12):
         return False
-    tv = rec.t + float(rec.meta.get("t0", 0.0))
-    idx = np.clip(np.searchsorted(tt, tv - 1e-7), 0, len(tt) - 1)
-    if np.max(np.abs(tt[idx] - tv)) > 1e-6:  # the log must have a row at every observation time
-        log.warning("truth log %s does not match the flight's observation times", truth_log)
+    last = boot == boot[-1]
+    ms, st = ms[last], st[last]
+    want = np.round((rec.t + float(rec.meta.get("t0", 0.0))) * 1000.0).astype(np.int64)
+    idx = np.searchsorted(ms, want, side="right") - 1
+    if np.any(idx < 0) or np.any(ms[np.clip(idx, 0, None)] != want):
+        log.warning("truth log %s has no row for some observation times", truth_log)
         return False
     rec.truth[:] = st[idx]
     return True

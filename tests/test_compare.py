@@ -587,3 +587,28 @@ def test_params_file_round_trip(tmp_path, capsys):
     rc = compare.main([*argv, "--params", str(bad), "--quiet", "--out", str(tmp_path / "never")])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and "kk" in err and len(err.splitlines()) == 1
+
+
+def test_truth_log_is_matched_by_vehicle_time(tmp_path):
+    """Over MAVLink the score is the vehicle's truth log: each record step gets the true state of its
+    telemetry millisecond (last boot); a log without a row for some step leaves the truth unknown."""
+    from gains.sweep import attach_truth
+    from quadlink.reference import make_reference
+
+    ref = make_reference("hover")
+    out = ControlOutput(np.array([10.8, 0, 0, 0]), None, {})
+    rec = FlightRecord({"t0": 12.0})
+    for k in range(5):
+        rec.append(0.004 * k, np.zeros(12), ref.sample(0.004 * k), out)
+    ms = np.array([5, 12000, 12004, 12008, 12012, 12016, 12020])
+    boot = np.array([0, 1, 1, 1, 1, 1, 1])
+    state = np.arange(7 * 12, dtype=float).reshape(7, 12)
+    np.savez(tmp_path / "truth.npz", boot=boot, time_boot_ms=ms, t=ms / 1000.0, state=state)
+    assert attach_truth(rec, tmp_path / "truth.npz") and rec.has_truth()
+    assert rec.truth[:, 0].tolist() == [12.0, 24.0, 36.0, 48.0, 60.0]  # rows 1..5: the flight's boot
+    np.savez(tmp_path / "short.npz", boot=boot[:4], time_boot_ms=ms[:4], t=ms[:4] / 1000.0, state=state[:4])
+    rec2 = FlightRecord({"t0": 12.0})
+    for k in range(5):
+        rec2.append(0.004 * k, np.zeros(12), ref.sample(0.004 * k), out)
+    assert not attach_truth(rec2, tmp_path / "short.npz") and not rec2.has_truth()
+    assert not attach_truth(rec2, tmp_path / "missing.npz")
