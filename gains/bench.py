@@ -414,8 +414,8 @@ def batched_bp(e: np.ndarray, edot: np.ndarray) -> Any:
     from quadlink.control.networks import MLP, load_networks
 
     nets = load_networks("bp")
-    mlps = [net for net, _ in nets.values()]
-    if not all(isinstance(n, MLP) for n in mlps):
+    mlps = [net for net, _ in nets.values() if isinstance(net, MLP)]
+    if len(mlps) != len(nets):
         raise ValueError("bp.npz has a channel that is not an MLP")
     W = [np.stack([np.asarray(n.weights[i], dtype=float) for n in mlps]) for i in range(len(mlps[0].weights))]
     b = [np.stack([np.asarray(n.biases[i], dtype=float) for n in mlps])[..., None] for i in range(len(W))]

@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -136,15 +137,15 @@ class PairedResult:
         }
 
     @classmethod
-    def from_json(cls, d: dict[str, object]) -> PairedResult:
+    def from_json(cls, d: dict[str, Any]) -> PairedResult:
         """Back from :meth:`to_json` (null → NaN)."""
 
-        def f(v: object) -> float:
-            return math.nan if v is None else float(v)  # type: ignore[arg-type]
+        def f(v: Any) -> float:
+            return math.nan if v is None else float(v)
 
-        lo, hi = d["ci95_log_ratio"]  # type: ignore[misc]
+        lo, hi = d["ci95_log_ratio"]
         return cls(
-            int(d["n_pairs"]),  # type: ignore[call-overload]
+            int(d["n_pairs"]),
             f(d["mean_log_ratio"]),
             f(lo),
             f(hi),
@@ -224,8 +225,8 @@ def paired_interval(
 
 
 def paired_log_ratio(
-    a: Sequence[float],
-    b: Sequence[float],
+    a: Sequence[float] | np.ndarray,
+    b: Sequence[float] | np.ndarray,
     *,
     stochastic: bool = True,
     method: str = "t",
