@@ -423,9 +423,10 @@ def scenario_table(sc: dict[str, Any]) -> str:
         for s in ("tracking", "effort", "chattering"):
             st = e["scores"][s]
             row.append("FAILED" if st["n"] == 0 else f"{fmt(st['mean'])} ± {fmt(st['std'] or 0.0, 2)}")
+        is_ref = e.get("vs_smc", {}).get("reference") == vid
         for s in ("tracking", "effort", "chattering"):
             p = e.get("vs_smc", {}).get(s)
-            row.append(fmt_paired(PairedResult.from_json(p) if p else None))
+            row.append("1 (reference)" if is_ref else fmt_paired(PairedResult.from_json(p) if p else None))
         rows.append(row)
     head = ["Variant", "ok/runs", "tracking IAE", "effort ∫U²", "chattering Σ|ΔU|"]
     head += ["tracking/SMC [95 % CI]", "effort/SMC", "chattering/SMC"]

@@ -119,7 +119,8 @@ def table_6_1(summary: dict[str, Any], tag: str) -> str:
         row = [("Yaw" if a == "yaw" else a.upper()) if first else "", _label(e)]
         for m in TABLE_METRICS:
             th = thesis_ratio(a, c, m)
-            row += [_abs(e, "truth", a, m), fmt_paired(_pair(e, f"{m}.{a}")), fmt(th, 3) if th else "—"]
+            ratio = "1 (reference)" if c == "smc" else fmt_paired(_pair(e, f"{m}.{a}"))
+            row += [_abs(e, "truth", a, m), ratio, fmt(th, 3) if th else "—"]
         rows.append(row)
     head = ["Axis", "Controller"]
     for m in TABLE_METRICS:
@@ -130,10 +131,11 @@ def table_6_1(summary: dict[str, Any], tag: str) -> str:
 def effort_table(summary: dict[str, Any], tag: str) -> str:
     """Per input and controller: ∫U² dt and Σ|ΔU| (absolute, and ratio to SMC with its paired CI)."""
     rows = []
-    for u, first, _, e in _grouped(summary, tag, INPUTS):
+    for u, first, c, e in _grouped(summary, tag, INPUTS):
         row = [u if first else "", _label(e)]
         for m in ("int_U2", "chattering"):
-            row += [_abs(e, "inputs", u, m), fmt_paired(_pair(e, f"{m}.{u}"))]
+            ratio = "1 (reference)" if c == "smc" else fmt_paired(_pair(e, f"{m}.{u}"))
+            row += [_abs(e, "inputs", u, m), ratio]
         rows.append(row)
     return md_table(
         ["Input", "Controller", "∫U² dt", "∫U²/SMC [95 % CI]", "Σ|ΔU|", "Σ|ΔU|/SMC [95 % CI]"], rows
