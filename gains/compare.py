@@ -42,7 +42,7 @@ from typing import Any
 from gains import compare_frontsuite as fronts
 from gains import compare_thesis as thesis
 from gains.compare_analysis import md_table, summarize
-from gains.compare_claims import CLAIMS, FAILS, HOLDS
+from gains.compare_claims import CLAIMS, FAILS, HOLDS, NA
 from gains.compare_provenance import provenance
 from gains.compare_stats import CONFIDENCE, METHODS
 from gains.compare_variants import (
@@ -503,13 +503,15 @@ def both_claims(th: dict[str, Any], fr: dict[str, Any]) -> str:
         f_no = {view: [s for s, v in per.items() if v["verdict"] == FAILS] for view, per in f_views.items()}
         n_sc = max((len(per) for per in f_views.values()), default=0)
         fair_any = any(f_yes.values())
-        where = (
-            "both"
-            if in_thesis and fair_any
-            else "thesis conditions only"
-            if in_thesis
-            else ("fair comparison only" if fair_any else "neither")
+        checked = any(v != NA for v in t_v) or any(
+            v["verdict"] != NA for per in f_views.values() for v in per.values()
         )
+        if in_thesis and fair_any:
+            where = "both"
+        elif in_thesis or fair_any:
+            where = "thesis conditions only" if in_thesis else "fair comparison only"
+        else:
+            where = "neither" if checked else NA
         fair = "; ".join(
             f"{view}: {len(f_yes[view])}/{n_sc} scenarios"
             + (f" (fails in {len(f_no[view])})" if f_no[view] else "")

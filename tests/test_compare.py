@@ -377,10 +377,15 @@ def _summary_of(argv: list[str], out: Path) -> dict:
     return json.loads((out / "summary.json").read_text())
 
 
-def test_thesis_quick_end_to_end(tmp_path):
-    out = tmp_path / "thesis"
+@pytest.fixture(scope="module")
+def thesis_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("thesis")
     argv = ["--suite", "thesis", "--quick", "--controllers", "smc,asmc", "--duration", "0.3", "--no-plots"]
-    s = _summary_of(argv, out)
+    return _summary_of(argv, out), out
+
+
+def test_thesis_quick_end_to_end(thesis_run):
+    s, out = thesis_run
     sc = s["scenarios"][compare_thesis.SCENARIO]
     assert set(sc["variants"]) == {"smc/T=1e-4s", "asmc/T=1e-4s", "smc/250Hz", "asmc/250Hz"}
     assert sc["variants"]["asmc/250Hz"]["variant"]["law"] == "thesis"
@@ -612,3 +617,19 @@ def test_truth_log_is_matched_by_vehicle_time(tmp_path):
         rec2.append(0.004 * k, np.zeros(12), ref.sample(0.004 * k), out)
     assert not attach_truth(rec2, tmp_path / "short.npz") and not rec2.has_truth()
     assert not attach_truth(rec2, tmp_path / "missing.npz")
+
+
+def test_render_of_both_suites_says_where_each_claim_holds(thesis_run, fronts_run, tmp_path):
+    page = tmp_path / "results.md"
+    page.write_text("<!-- generated:claims-both -->\n<!-- /generated:claims-both -->\n")
+    assert (
+        compare.main(["--render", str(thesis_run[1]), str(fronts_run[1]), "--page", str(page), "--no-plots"])
+        == 0
+    )
+    text = page.read_text()
+    assert (
+        "| Thesis claim | Table 6.1 supports it | thesis conditions | fair comparison (fronts) | holds in |"
+        in text
+    )
+    assert text.count("\n| ") == 1 + len(CLAIMS)  # the header and one row per claim
+    assert "| not checkable |" in text  # the networks were not flown: nothing is said about their claims
