@@ -6,8 +6,9 @@
 * ``<scenario>_path3d.png``    the 3-D helix;
 * ``<scenario>_gains.png``     the six modulation gains k_x ... k_ψ over time.
 
-The layouts are ``quadlink.plots``' (the ones ``quadlink fly --log`` draws), fed with the traces a
-sweep worker returns (seed 0 of each controller at its level 1); model frame NWU, z up, as the thesis plots.
+The layouts are ``quadlink.plots``' (the ones ``quadlink fly --log`` draws; matplotlib's object API,
+no pyplot), fed with the traces a sweep worker returns (seed 0 of each controller at its level 1,
+the true state); model frame NWU, z up, as the thesis plots.
 """
 
 from __future__ import annotations
@@ -38,9 +39,13 @@ class _TraceRecord:
 
 
 def plot_errors(recs: dict[str, _TraceRecord], path: Path) -> Path:
-    """e_x, e_y, e_z [m] and e_ψ [rad] (actual − reference) of every controller against time."""
-    plt = plots._pyplot()
-    fig, axes = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
+    """e_x, e_y, e_z [m] and e_ψ [rad] (true state − reference) of every controller against time."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(9, 10))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(4, 1, sharex=True)
     cols = [(0, 0, "e_x [m]"), (2, 1, "e_y [m]"), (4, 2, "e_z [m]"), (10, 9, "e_ψ [rad]")]
     styles = ("k-", "b-", "g-", "m-", "c-", "y-")
     for ax, (si, ri, label) in zip(axes, cols, strict=True):
@@ -56,7 +61,9 @@ def plot_errors(recs: dict[str, _TraceRecord], path: Path) -> Path:
     first = next(iter(recs.values()))
     fig.suptitle(f"Tracking errors — {first.meta['traj']}")
     fig.tight_layout()
-    return plots._save(fig, plt, path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    return path
 
 
 def _name(r: RunResult) -> str:
@@ -74,10 +81,12 @@ def plot_scenario(scenario: str, results: list[RunResult], out_dir: Path) -> lis
     if not recs:
         return []
     d = Path(out_dir)
-    return [
+    d.mkdir(parents=True, exist_ok=True)
+    files = [
         plots.plot_tracking(recs, d / f"{scenario}_tracking.png"),
         plot_errors(recs, d / f"{scenario}_errors.png"),
         plots.plot_inputs(recs, d / f"{scenario}_inputs.png"),
         plots.plot_path3d(recs, d / f"{scenario}_path3d.png"),
-        plots.plot_gains(recs, d / f"{scenario}_gains.png"),
+        plots.plot_gains(recs, d / f"{scenario}_gains.png"),  # None when no record has gains
     ]
+    return [Path(f) for f in files if f is not None]
