@@ -1,19 +1,24 @@
-"""``sim-vehicle``: run the simulated quadrotor as a MAVLink 2 UDP endpoint.
+"""``sim-vehicle``: run the simulated quadrotor as a MAVLink 2 endpoint (UDP, TCP or serial).
 
 Every user mistake (bad flag, bad vehicle file, unusable address) ends in one line on stderr and a
-non-zero exit status; SIGINT / SIGTERM end the run cleanly and print the counters.
+non-zero exit status; SIGINT / SIGTERM end the run cleanly (the truth log is written) and print the
+counters.  Progress and events go through ``logging`` (``--log-level``; ``--quiet`` = warnings only).
 """
 
 from __future__ import annotations
 
 import argparse
 import hashlib
+import logging
 import math
+import os
 import signal
 import socket
 import sys
 from dataclasses import replace
+from pathlib import Path
 
+from sim_vehicle.links import LinkSpec, LinkSpecError, parse_link
 from sim_vehicle.params import ConfigError, SimConfig, VehicleParams, auto_omega_max, load_vehicle_file
 
 EXIT_USAGE = 2
@@ -61,15 +66,10 @@ def _sysid(text: str) -> int:
 
 
 def parse_endpoint(text: str) -> tuple[str, int]:
-    """``udp:HOST:PORT``, ``udpout:HOST:PORT`` or ``HOST:PORT`` → (IPv4 address, port)."""
-    body = text
-    for prefix in ("udpout:", "udp:"):
-        if body.startswith(prefix):
-            body = body[len(prefix) :]
-            break
-    host, sep, port_s = body.rpartition(":")
+    """``HOST:PORT`` (``--bind``) → (IPv4 address, port)."""
+    host, sep, port_s = text.rpartition(":")
     if not sep or not host:
-        raise argparse.ArgumentTypeError(f"expected udp:HOST:PORT, got {text!r}")
+        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}")
     try:
         port = int(port_s)
     except ValueError:
@@ -81,6 +81,22 @@ def parse_endpoint(text: str) -> tuple[str, int]:
     except OSError:
         raise argparse.ArgumentTypeError(f"cannot resolve host {host!r}") from None
     return addr, port
+
+
+def parse_out(text: str) -> LinkSpec:
+    """An ``--out`` connection string (see :func:`sim_vehicle.links.parse_link`)."""
+    try:
+        return parse_link(text)
+    except LinkSpecError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def parse_param(text: str) -> tuple[str, float]:
+    """``NAME=VALUE`` for ``--param``."""
+    name, sep, value = text.partition("=")
+    if not sep or not name:
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
+    return name.strip(), _finite(value)
 
 
 def parse_signing_key(text: str) -> bytes:
@@ -107,21 +123,23 @@ def _home(text: str) -> tuple[float, float, float]:
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="sim-vehicle",
-        description="Simulated quadrotor (thesis Eq. 3.39) speaking MAVLink 2 over UDP, SITL style.",
+        description="Simulated quadrotor (thesis Eq. 3.39) speaking MAVLink 2, SITL style.",
     )
+    ap.add_argument("--version", action="version", version=f"sim-vehicle {_version()}")
     link = ap.add_argument_group("link")
     link.add_argument(
         "--out",
         action="append",
-        type=parse_endpoint,
-        metavar="udp:HOST:PORT",
-        help="telemetry destination, repeatable (default udp:127.0.0.1:14550)",
+        type=parse_out,
+        metavar="URL",
+        help="link, repeatable: udp:/udpout:HOST:PORT (send there), udpin:HOST:PORT, tcpin:HOST:PORT, "
+        "tcp:HOST:PORT, [serial:]DEVICE:BAUD (default udp:127.0.0.1:14550)",
     )
     link.add_argument(
         "--bind",
         type=parse_endpoint,
         metavar="HOST:PORT",
-        help="local address of the vehicle's socket (default: ephemeral port)",
+        help="local address of the vehicle's main UDP socket (default: ephemeral port)",
     )
     link.add_argument("--sysid", type=_sysid, default=1, help="MAVLink system id (default 1)")
     link.add_argument(
@@ -133,6 +151,39 @@ def build_parser() -> argparse.ArgumentParser:
     link.add_argument("--loss", type=_fraction, default=0.0, help="datagram loss fraction, each direction")
     link.add_argument("--latency", type=_nonneg, default=0.0, metavar="MS", help="one-way latency [ms]")
     link.add_argument("--jitter", type=_nonneg, default=0.0, metavar="MS", help="latency jitter ± [ms]")
+    pers = ap.add_argument_group("autopilot")
+    pers.add_argument(
+        "--personality",
+        choices=("sim", "px4", "ardupilot"),
+        default="sim",
+        help="how the vehicle presents itself: sim-vehicle's own, PX4's or ArduCopter's modes, "
+        "parameters and companion rules (docs/vehicle.md; default sim)",
+    )
+    pers.add_argument(
+        "--param",
+        action="append",
+        type=parse_param,
+        default=[],
+        metavar="NAME=VALUE",
+        help="set a vehicle parameter at start, repeatable (e.g. SYSID_ENFORCE=1)",
+    )
+    pers.add_argument(
+        "--fail",
+        action="append",
+        choices=("estimate", "mode-confirm"),
+        default=[],
+        help="fault injection (test aid), repeatable: estimate = never a valid position estimate; "
+        "mode-confirm = mode changes are acknowledged but not made",
+    )
+    pers.add_argument(
+        "--max-stream-rate",
+        type=_positive,
+        metavar="HZ",
+        help="cap every telemetry stream at HZ (simulated time), like a UART-bound autopilot",
+    )
+    pers.add_argument(
+        "--truth-log", metavar="FILE.npz", help="write the true state at exit (also on SIGTERM)"
+    )
     clk = ap.add_argument_group("clock")
     clk.add_argument("--speedup", type=_positive, default=1.0, help="simulated seconds per wall second")
     clk.add_argument("--lockstep", action="store_true", help="advance SIM_LOCKSTEP_DT per received setpoint")
@@ -160,7 +211,21 @@ def build_parser() -> argparse.ArgumentParser:
     phys.add_argument("--seed", type=int, help="seed of every random source (default 0)")
     phys.add_argument("--home", type=_home, metavar="LAT,LON,ALT", help="home for GLOBAL_POSITION_INT")
     ap.add_argument("--quiet", action="store_true", help="print nothing but errors and the exit counters")
+    ap.add_argument(
+        "--log-level", choices=("debug", "info", "warning", "error"), help="logging level (default info)"
+    )
     return ap
+
+
+def _version() -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("quadlink")
+    except Exception:
+        from sim_vehicle import __version__
+
+        return __version__
 
 
 def build_config(args: argparse.Namespace) -> tuple[VehicleParams, SimConfig]:
@@ -205,14 +270,22 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, _terminate)
     signal.signal(signal.SIGINT, _terminate)
     args = build_parser().parse_args(argv)
+    level = args.log_level or ("warning" if args.quiet else "info")
+    logging.basicConfig(level=level.upper(), format="sim-vehicle: %(message)s", stream=sys.stdout)
     try:
         params, config = build_config(args)
         from sim_vehicle.impairment import ImpairmentConfig
         from sim_vehicle.server import ServerOptions, VehicleServer, print_counters
 
+        if args.truth_log is not None:
+            parent = Path(args.truth_log).resolve().parent
+            if not parent.is_dir() or not os.access(parent, os.W_OK):
+                raise ConfigError(f"--truth-log: cannot write into {parent}")
+        if args.lockstep and args.personality != "sim":
+            raise ConfigError(f"--lockstep is a simulator feature: not with --personality {args.personality}")
         options = ServerOptions(
             sysid=args.sysid,
-            outputs=tuple(args.out) if args.out else (("127.0.0.1", 14550),),
+            links=tuple(args.out) if args.out else (parse_link("udp:127.0.0.1:14550"),),
             bind=args.bind,
             speedup=args.speedup,
             lockstep=args.lockstep,
@@ -221,6 +294,11 @@ def main(argv: list[str] | None = None) -> int:
             seed=config.seed,
             duration=args.duration,
             quiet=args.quiet,
+            personality=args.personality,
+            faults=frozenset(args.fail),
+            max_stream_rate=args.max_stream_rate,
+            truth_log=args.truth_log,
+            params=tuple(args.param),
         )
         from sim_vehicle.dynamics import Vehicle
 
@@ -230,7 +308,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"sim-vehicle: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except OSError as exc:
-        print(f"sim-vehicle: error: cannot open the UDP socket: {exc.strerror or exc}", file=sys.stderr)
+        print(f"sim-vehicle: error: cannot open a link: {exc.strerror or exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         return 130

@@ -7,9 +7,12 @@ SET_ACTUATOR_CONTROL_TARGET (group_mlx 0):
     :mod:`sim_vehicle.frames`.
 SET_ATTITUDE_TARGET:
     q = (w, x, y, z) rotating FRD body vectors into LOCAL_NED; body_roll/pitch/yaw_rate [rad/s] FRD;
-    thrust in [0, 1] (× SIM_U1_MAX); type_mask bits 1/2/4 ignore a body rate, 64 ignores the thrust
-    (the previous one is kept), 128 ignores the attitude (rate control); bit 32 (thrust_body) is
-    not supported and rejected.
+    thrust in [0, 1], kept normalised: the autopilot reads it as a thrust (× SIM_U1_MAX) or, in the
+    ardupilot personality without GUID_OPTIONS bit 3, as a climb rate; type_mask bits 1/2/4 ignore a
+    body rate, 64 ignores the thrust (the previous one is kept), 128 ignores the attitude (rate
+    control); bit 32 (thrust_body) is not supported and rejected, and a message that ignores
+    everything (attitude, all three rates and the thrust) commands nothing and is rejected
+    (``empty_setpoint``: it must not count as a live setpoint stream).
 
 A rejected message returns a reason string (a counter key) and changes nothing.
 """
@@ -36,6 +39,13 @@ MASK_YAW_RATE_IGNORE = 4
 MASK_THRUST_BODY_SET = 32
 MASK_THROTTLE_IGNORE = 64
 MASK_ATTITUDE_IGNORE = 128
+MASK_ALL_IGNORED = (
+    MASK_ROLL_RATE_IGNORE
+    | MASK_PITCH_RATE_IGNORE
+    | MASK_YAW_RATE_IGNORE
+    | MASK_THROTTLE_IGNORE
+    | MASK_ATTITUDE_IGNORE
+)
 
 
 @dataclass(frozen=True)
@@ -50,7 +60,7 @@ class AttitudeSetpoint:
     """Attitude / rate command for the inner loop, model frame.
 
     angles (φ, θ, ψ) [rad] (meaningless if not attitude_used); body_rates (p, q, r) FLU [rad/s];
-    rate_used per axis; thrust U1 [N] or None (keep the previous thrust).
+    rate_used per axis; thrust: the normalised MAVLink thrust in [0, 1], or None (keep the previous).
     """
 
     angles: tuple[float, float, float]
@@ -82,11 +92,13 @@ def decode_actuator_target(
 
 
 def decode_attitude_target(
-    q: list[float], rates: tuple[float, float, float], thrust: float, type_mask: int, u1_max: float
+    q: list[float], rates: tuple[float, float, float], thrust: float, type_mask: int
 ) -> AttitudeSetpoint | str:
     """SET_ATTITUDE_TARGET → :class:`AttitudeSetpoint`, or the rejection reason."""
     if type_mask & MASK_THRUST_BODY_SET:
         return "unsupported_type_mask"
+    if type_mask & MASK_ALL_IGNORED == MASK_ALL_IGNORED:
+        return "empty_setpoint"
     att_used = not (type_mask & MASK_ATTITUDE_IGNORE)
     rate_used = (
         not (type_mask & MASK_ROLL_RATE_IGNORE),
@@ -109,12 +121,12 @@ def decode_attitude_target(
         return "non_finite"
     if any(abs(x) > MAX_BODY_RATE for x in r):
         return "out_of_range"
-    u1 = None
+    thrust_n = None
     if thrust_used:
         t = float(thrust)
         if not math.isfinite(t):
             return "non_finite"
         if not _in_range(t, 0.0, 1.0):
             return "out_of_range"
-        u1 = min(max(t, 0.0), 1.0) * u1_max
-    return AttitudeSetpoint(tuple(angles), att_used, frames.flu_from_frd(tuple(r)), rate_used, u1)
+        thrust_n = min(max(t, 0.0), 1.0)
+    return AttitudeSetpoint(tuple(angles), att_used, frames.flu_from_frd(tuple(r)), rate_used, thrust_n)

@@ -10,6 +10,8 @@
   yaw (25, 10) gives ωn = 5 rad/s, ζ = 1.  On an axis whose angle is not commanded only the rate term
   acts (a rate loop).  It runs once per inner tick (1 ms of simulated time by default), far inside the
   stability limit of these bandwidths.
+* :func:`climb_thrust` — the vertical channel alone: thrust for a commanded climb rate at the
+  current tilt (ArduPilot reads SET_ATTITUDE_TARGET.thrust as a climb rate unless told otherwise).
 * :func:`hold_command` — position hold (FAILSAFE_HOVER, STANDBY in the air) and LAND (vertical speed
   instead of height): PD accelerations turned into thrust and desired roll/pitch by inverting the
   translational rows of Eq. 3.39.
@@ -55,23 +57,34 @@ def attitude_torques(
     angle_used: tuple[bool, bool, bool],
     inertia: tuple[float, float, float],
     gains: AttitudeGains,
-) -> np.ndarray:
+) -> tuple[float, float, float]:
     """Torques (U2, U3, U4) [N·m], model frame, that track ``angles_d`` (φ, θ, ψ) [rad].
 
     ``rates_d`` are Euler-rate feedforwards (φ̇, θ̇, ψ̇) [rad/s]; ``angle_used[i]`` False turns axis i
     into a pure rate loop.  ``state`` is the 12-vector of Eq. 3.38.
     """
-    angles = (state[PHI], state[THETA], state[PSI])
-    rates = (state[PHID], state[THETAD], state[PSID])
-    kp = (gains.kp_rp, gains.kp_rp, gains.kp_y)
-    kd = (gains.kd_rp, gains.kd_rp, gains.kd_y)
-    tau = np.empty(3)
-    for i in range(3):
-        acc = kd[i] * (rates_d[i] - rates[i])
-        if angle_used[i]:
-            acc += kp[i] * wrap_pi(angles_d[i] - angles[i])
-        tau[i] = inertia[i] * acc
-    return tau
+    kp_rp, kd_rp = gains.kp_rp, gains.kd_rp
+    acc_phi = kd_rp * (rates_d[0] - state[PHID])
+    acc_theta = kd_rp * (rates_d[1] - state[THETAD])
+    acc_psi = gains.kd_y * (rates_d[2] - state[PSID])
+    if angle_used[0]:
+        acc_phi += kp_rp * wrap_pi(angles_d[0] - state[PHI])
+    if angle_used[1]:
+        acc_theta += kp_rp * wrap_pi(angles_d[1] - state[THETA])
+    if angle_used[2]:
+        acc_psi += gains.kp_y * wrap_pi(angles_d[2] - state[PSI])
+    return (inertia[0] * acc_phi, inertia[1] * acc_theta, inertia[2] * acc_psi)
+
+
+def climb_thrust(state: np.ndarray, vz_d: float, mass: float, g: float, kd_z: float) -> float:
+    """Thrust U1 [N] that tracks the vertical speed ``vz_d`` [m/s, model z up] at the current tilt.
+
+    z̈_d = Kd_z (vz_d − ż) turned into thrust by inverting z̈ = cφ cθ U1/m − g (Eq. 3.39); the
+    vertical acceleration is floored at −0.8 g and the tilt factor at cos = 0.1, as in
+    :func:`hold_command` (ArduPilot's climb-rate reading of SET_ATTITUDE_TARGET.thrust).
+    """
+    gz = max(g + kd_z * (vz_d - state[ZD]), 0.2 * g)
+    return mass * gz / max(math.cos(state[PHI]) * math.cos(state[THETA]), 0.1)
 
 
 def hold_command(

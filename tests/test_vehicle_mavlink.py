@@ -93,15 +93,17 @@ def test_telemetry_rates_params_and_requests(vehicle):
     for m in msgs:
         count[m.get_type()] = count.get(m.get_type(), 0) + 1
     # default 200 Hz attitude / position (sim time = wall time at speedup 1), loose bounds
-    for name in ("ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED"):
+    for name in ("ATTITUDE", "LOCAL_POSITION_NED"):
         assert 190 <= count.get(name, 0) <= 375, (name, count)
     for name, lo, hi in (
-        ("GLOBAL_POSITION_INT", 45, 100),
-        ("SERVO_OUTPUT_RAW", 45, 100),
+        ("ATTITUDE_QUATERNION", 45, 100),
+        ("GLOBAL_POSITION_INT", 9, 25),
+        ("SERVO_OUTPUT_RAW", 9, 25),
         ("HEARTBEAT", 1, 3),
         ("SYS_STATUS", 2, 5),
         ("EXTENDED_SYS_STATE", 2, 5),
         ("SYSTEM_TIME", 1, 3),
+        ("ESTIMATOR_STATUS", 1, 3),
     ):
         assert lo <= count.get(name, 0) <= hi, (name, count)
     att = [m for m in msgs if m.get_type() == "ATTITUDE"]
@@ -171,7 +173,7 @@ def test_telemetry_rates_params_and_requests(vehicle):
 def test_climb_and_roll_are_physical(vehicle):
     """Thrust above hover climbs (NED z < 0); a positive roll torque rolls right and moves east;
     a forced disarm in the air is accepted, arming in the air is not."""
-    _proc, link = vehicle("--speedup", "2")
+    _proc, link = vehicle("--speedup", "2", "--param", "SIM_SP_STALE_T=0.5")
     slow_state_streams(link)
     u1_max = link.param("SIM_U1_MAX")
     hover = 1.1 * 9.81 / u1_max  # Table 4.1 mass; thrust fraction that holds the weight
@@ -225,7 +227,8 @@ def test_attitude_target_inner_loop(vehicle):
 
 def test_arming_offboard_and_failsafe(vehicle):
     """Offboard refused without a stream, accepted with one; setpoint loss → hover, LAND, disarm."""
-    _proc, link = vehicle("--speedup", "8")
+    # a 100 Hz wall stream is 12.5 Hz of simulated time at speedup 8: widen the staleness limit
+    _proc, link = vehicle("--speedup", "8", "--param", "SIM_SP_STALE_T=0.5")
     slow_state_streams(link, 25.0)
     hover = 1.1 * 9.81 / link.param("SIM_U1_MAX")
     assert link.set_mode(1).result == DENIED  # no setpoint stream yet

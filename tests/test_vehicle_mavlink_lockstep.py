@@ -9,7 +9,7 @@ import time
 from pymavlink import mavutil
 
 M = mavutil.mavlink
-STATE_TYPES = ("ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED")
+STATE_TYPES = ("ATTITUDE", "LOCAL_POSITION_NED")  # what each lockstep step answers with
 N_STEPS = 250
 
 
@@ -18,21 +18,22 @@ def fly_sequence(vehicle) -> tuple[list[bytes], list[int]]:
     proc, link = vehicle("--lockstep", "--sensor-noise", "1", "--disturbance", "thesis", "--seed", "7")
     hover = 1.1 * 9.81 / link.param("SIM_U1_MAX")
     assert link.arm().result == M.MAV_RESULT_ACCEPTED
-    last_ms = -1
+    last_ms = 0
     payloads: list[bytes] = []
     times: list[int] = []
 
     def step(i: int) -> None:
         nonlocal last_ms
+        last_ms = max(last_ms, 0)
         if i % 2 == 0:
             c = [0.02 * math.sin(0.05 * i), 0.01 * math.cos(0.03 * i), 0.0, hover + 0.15, 0, 0, 0, 0]
-            link.mav.set_actuator_control_target_send(0, 0, 1, 1, c)
+            link.mav.set_actuator_control_target_send(last_ms * 1000, 0, 1, 1, c)
         else:
             half = 0.05 * math.sin(0.02 * i) / 2
             q = [math.cos(half), math.sin(half), 0.0, 0.0]
-            link.mav.set_attitude_target_send(0, 1, 1, 0b111, q, 0, 0, 0, hover + 0.15)
+            link.mav.set_attitude_target_send(last_ms, 1, 1, 0b111, q, 0, 0, 0, hover + 0.15)
         got = {}
-        while len(got) < 3:
+        while len(got) < len(STATE_TYPES):
             m = link.recv(list(STATE_TYPES), timeout=5.0, cond=lambda m: m.time_boot_ms > last_ms)
             assert m is not None, f"no lockstep reply to setpoint {i}"
             got[m.get_type()] = m
@@ -58,26 +59,29 @@ def test_lockstep_determinism(vehicle):
     assert times_a == times_b == [4 * (i + 1) for i in range(N_STEPS)]
     assert a == b
     # it actually flew (so identical bytes are not a vehicle sitting still)
-    assert len(set(a[2::3])) > N_STEPS // 2
+    assert len(set(a[1::2])) > N_STEPS // 2
 
 
 def test_lockstep_idle_state_and_wall_clock_failsafe(vehicle):
     """Before any setpoint the state is repeated (time 0); setpoint loss counts wall time, and the
     failsafe then free-runs the clock (x8 here) so the vehicle hovers, lands and disarms."""
-    _proc, link = vehicle("--lockstep", "--speedup", "8")
+    # shorter failsafe hover and landed-disarm delay: the free-running part stays short on a busy machine
+    _proc, link = vehicle(
+        "--lockstep", "--speedup", "8", "--param", "SIM_FS_HOVER_T=1", "--param", "COM_DISARM_LAND=0.5"
+    )
     lp = link.recv("LOCAL_POSITION_NED", timeout=2.0)
     assert lp is not None and lp.time_boot_ms == 0
     hover = 1.1 * 9.81 / link.param("SIM_U1_MAX")
     assert link.arm().result == M.MAV_RESULT_ACCEPTED
     last = 0
     for i in range(600):  # 2.4 s simulated
-        thrust = 0.0 if i < 5 else (hover + 0.1 if i < 400 else hover)
-        link.mav.set_actuator_control_target_send(0, 0, 1, 1, [0, 0, 0, thrust, 0, 0, 0, 0])
+        thrust = 0.0 if i < 5 else (hover + 0.1 if i < 250 else hover - 0.02)
+        link.mav.set_actuator_control_target_send(last * 1000, 0, 1, 1, [0, 0, 0, thrust, 0, 0, 0, 0])
         m = link.recv("LOCAL_POSITION_NED", timeout=5.0, cond=lambda m, last=last: m.time_boot_ms > last)
         last = m.time_boot_ms
         if i == 4:
             assert link.set_mode(1).result == M.MAV_RESULT_ACCEPTED
-    assert last == 2400 and m.z < -1.0
+    assert last == 2400 and m.z < -0.8
     t_stop = time.monotonic()
     hb = link.recv("HEARTBEAT", timeout=4.0, cond=lambda h: h.custom_mode == 2)
     assert hb is not None and hb.system_status == M.MAV_STATE_CRITICAL

@@ -8,7 +8,7 @@ import socket
 
 import numpy as np
 from pymavlink import mavutil
-from pymavlink.dialects.v20 import common as mavlink2
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from vehicle_proc import exit_counters
 
 M = mavutil.mavlink
@@ -138,6 +138,8 @@ def test_bad_input_storm_in_flight(vehicle):
     12,000 seeded mutated / random datagrams, 10 before every setpoint: the height holds, no storm
     datagram is taken as a setpoint (the clock advances exactly one SIM_LOCKSTEP_DT per real one),
     and afterwards the vehicle obeys a mode change to LAND, lands and disarms."""
+    # generated first: on a busy machine this takes longer than the 1 s wall-clock offboard-loss timeout
+    datagrams = storm(np.random.default_rng(20240613), STORM_STEPS * STORM_PER_STEP)
     proc, link = vehicle("--lockstep", "--speedup", "4", "--quiet")
     u1_max = link.param("SIM_U1_MAX")
     hover = 1.1 * 9.81 / u1_max
@@ -151,7 +153,8 @@ def test_bad_input_storm_in_flight(vehicle):
     def step(thrust: float):
         """One setpoint → the LOCAL_POSITION_NED of the new lockstep instant (exactly 4 ms later)."""
         nonlocal last_ms
-        link.mav.set_attitude_target_send(0, 1, 1, 0b111, level, 0, 0, 0, thrust)
+        # stamped with the time of the state it was computed from (lockstep contract)
+        link.mav.set_attitude_target_send(last_ms, 1, 1, 0b111, level, 0, 0, 0, thrust)
         while True:
             m = link.recv(["LOCAL_POSITION_NED", "ATTITUDE", "HEARTBEAT"], timeout=5.0)
             assert m is not None, "no lockstep reply"
@@ -175,7 +178,6 @@ def test_bad_input_storm_in_flight(vehicle):
     for _ in range(CLIMB_STEPS):  # 2 s simulated
         lp = step(hold(lp))
     assert abs(-lp.z - HOLD_HEIGHT) < 0.05, lp
-    datagrams = storm(np.random.default_rng(20240613), STORM_STEPS * STORM_PER_STEP)
     heights, tilts = [], []
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         for i in range(STORM_STEPS):  # 4.8 s simulated

@@ -1,6 +1,6 @@
-"""Unit tests of the vehicle's MAVLink-side logic without sockets: commander (modes, arming,
-failsafe), setpoint decoding (ranges, quaternions, frames), the inner loops in closed loop with the
-real physics, the impairment model and the parameter table."""
+"""Unit tests of the vehicle's MAVLink-side logic without sockets: setpoint decoding (ranges,
+quaternions, frames), the inner loops in closed loop with the real physics, the impairment model
+and the parameter table (the autopilot itself: tests/test_vehicle_mavlink_autopilot.py)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,6 @@ import math
 import numpy as np
 import pytest
 
-from sim_vehicle.commander import Commander, Mode
 from sim_vehicle.commands import (
     ActuatorSetpoint,
     AttitudeSetpoint,
@@ -19,8 +18,9 @@ from sim_vehicle.commands import (
 from sim_vehicle.dynamics import Vehicle
 from sim_vehicle.impairment import ImpairmentConfig, LinkImpairment
 from sim_vehicle.inner_loop import AttitudeGains, HoldGains, attitude_torques, hold_command
-from sim_vehicle.param_table import ParamTable, actuator_scales, default_specs
+from sim_vehicle.param_table import ParamTable, actuator_scales, f32
 from sim_vehicle.params import SimConfig, VehicleParams
+from sim_vehicle.personality import PERSONALITIES
 
 P = VehicleParams()
 SCALES = actuator_scales(P)
@@ -28,47 +28,7 @@ STATE0 = np.zeros(12)
 
 
 def table() -> ParamTable:
-    return ParamTable(default_specs(P))
-
-
-def test_offboard_needs_stream_and_failsafe_sequence():
-    c = Commander(table())
-    assert not c.set_mode(Mode.OFFBOARD, 0.0, 0.0, STATE0).accepted
-    c.setpoint_received(0.0)
-    assert not c.set_mode(Mode.OFFBOARD, 0.1, 0.1, STATE0).accepted  # one setpoint is not a stream
-    c.setpoint_received(0.1)
-    assert not c.set_mode(Mode.OFFBOARD, 0.7, 0.7, STATE0).accepted  # stale: older than 0.5 s
-    c.setpoint_received(0.8)
-    c.setpoint_received(0.9)
-    assert c.arm(True, False, landed=True).accepted
-    assert c.set_mode(Mode.OFFBOARD, 1.0, 1.0, STATE0).accepted
-    flying = STATE0.copy()
-    flying[4] = 3.0
-    assert c.update(1.85, 1.85, flying, landed=False) == []  # within COM_OF_LOSS_T = 1 s
-    ev = c.update(1.95, 1.95, flying, landed=False)
-    assert c.mode == Mode.FAILSAFE_HOVER and c.failsafe and "hovering" in ev[0].text
-    assert c.hold_pos == (0.0, 0.0, 3.0)
-    c.update(4.9, 4.9, flying, landed=False)
-    assert c.mode == Mode.FAILSAFE_HOVER
-    c.update(4.96, 4.96, flying, landed=False)
-    assert c.mode == Mode.LAND and c.failsafe
-    c.update(5.0, 5.0, STATE0, landed=True)  # touchdown must last LAND_SETTLE_S
-    assert c.armed
-    ev = c.update(5.3, 5.3, STATE0, landed=True)
-    assert not c.armed and c.mode == Mode.STANDBY and not c.failsafe and ev[0].text == "Landed: disarmed"
-
-
-def test_arming_rules():
-    c = Commander(table())
-    assert not c.arm(True, False, landed=False).accepted  # only on the ground
-    assert c.arm(True, False, landed=True).accepted
-    assert not c.arm(False, False, landed=False).accepted  # disarm in the air needs force
-    assert c.armed
-    assert c.arm(False, True, landed=False).accepted
-    assert not c.armed
-    assert not c.set_mode(Mode.LAND, 0.0, 0.0, STATE0).accepted  # LAND while disarmed
-    assert not c.set_mode(42, 0.0, 0.0, STATE0).accepted
-    assert not c.set_mode(Mode.FAILSAFE_HOVER, 0.0, 0.0, STATE0).accepted  # vehicle-entered only
+    return ParamTable(PERSONALITIES["sim"].specs(P))
 
 
 def test_actuator_target_scaling_and_frames():
@@ -98,23 +58,27 @@ def _q(roll, pitch, yaw):
 
 
 def test_attitude_target_decoding():
-    sp = decode_attitude_target(_q(0.1, 0.2, 0.3), (0.5, 0.6, 0.7), 0.4, 0, 20.0)
+    sp = decode_attitude_target(_q(0.1, 0.2, 0.3), (0.5, 0.6, 0.7), 0.4, 0)
     assert isinstance(sp, AttitudeSetpoint)
     np.testing.assert_allclose(sp.angles, (0.1, -0.2, -0.3), atol=1e-12)  # model φ, θ, ψ
     np.testing.assert_allclose(sp.body_rates, (0.5, -0.6, -0.7))
-    assert sp.thrust == pytest.approx(8.0) and sp.attitude_used and all(sp.rate_used)
+    assert sp.thrust == pytest.approx(0.4) and sp.attitude_used and all(sp.rate_used)  # kept normalised
     q = [x * 1.0005 for x in _q(0.1, 0, 0)]  # within tolerance: normalised
-    assert isinstance(decode_attitude_target(q, (0, 0, 0), 0.4, 0, 20.0), AttitudeSetpoint)
+    assert isinstance(decode_attitude_target(q, (0, 0, 0), 0.4, 0), AttitudeSetpoint)
     q = [x * 1.01 for x in _q(0.1, 0, 0)]
-    assert decode_attitude_target(q, (0, 0, 0), 0.4, 0, 20.0) == "non_unit_quaternion"
-    assert decode_attitude_target([math.inf, 0, 0, 0], (0, 0, 0), 0.4, 0, 20.0) == "non_finite"
-    assert decode_attitude_target(_q(0, 0, 0), (0, 0, 0), 1.2, 0, 20.0) == "out_of_range"
-    assert decode_attitude_target(_q(0, 0, 0), (99, 0, 0), 0.5, 0, 20.0) == "out_of_range"
-    assert decode_attitude_target(_q(0, 0, 0), (0, 0, 0), 0.5, 32, 20.0) == "unsupported_type_mask"
+    assert decode_attitude_target(q, (0, 0, 0), 0.4, 0) == "non_unit_quaternion"
+    assert decode_attitude_target([math.inf, 0, 0, 0], (0, 0, 0), 0.4, 0) == "non_finite"
+    assert decode_attitude_target(_q(0, 0, 0), (0, 0, 0), 1.2, 0) == "out_of_range"
+    assert decode_attitude_target(_q(0, 0, 0), (99, 0, 0), 0.5, 0) == "out_of_range"
+    assert decode_attitude_target(_q(0, 0, 0), (0, 0, 0), 0.5, 32) == "unsupported_type_mask"
     # ignored fields may hold anything (even NaN)
-    sp = decode_attitude_target([math.nan] * 4, (math.nan, 0.2, math.nan), math.nan, 128 | 64 | 1 | 4, 20.0)
+    sp = decode_attitude_target([math.nan] * 4, (math.nan, 0.2, math.nan), math.nan, 128 | 64 | 1 | 4)
     assert isinstance(sp, AttitudeSetpoint) and not sp.attitude_used and sp.thrust is None
     assert sp.rate_used == (False, True, False) and sp.body_rates == (0.0, -0.2, -0.0)
+    # a setpoint that ignores every field commands nothing: not a live stream
+    assert (
+        decode_attitude_target([math.nan] * 4, (0, 0, 0), math.nan, 128 | 64 | 1 | 2 | 4) == "empty_setpoint"
+    )
 
 
 def _fly(vehicle: Vehicle, seconds: float, law) -> None:
@@ -193,3 +157,26 @@ def test_param_table_validation():
     assert "unknown" in t.set("NOPE", 1.0)
     assert t["COM_OF_LOSS_T"] == 2.0 and len(t.names()) == len(set(t.names())) == len(t)
     assert all(len(n) <= 16 for n in t.names())
+    # values are float32 (what PARAM_VALUE carries) and the documented maxima are settable as float32
+    assert t.set("SIM_LOCKSTEP_DT", f32(0.1)) is None and t["SIM_LOCKSTEP_DT"] == f32(0.1)
+    assert t.set("POS_TILT_MAX", f32(1.2)) is None and t["POS_TILT_MAX"] == f32(1.2)
+    assert "outside" in t.set("POS_TILT_MAX", 1.2001)
+    # gains that LAND and the hold need have non-zero minimums
+    for name in (
+        "POS_KD_Z",
+        "POS_KP_Z",
+        "POS_KP_XY",
+        "POS_KD_XY",
+        "ATT_KP_RP",
+        "ATT_KD_RP",
+        "ATT_KP_Y",
+        "ATT_KD_Y",
+    ):
+        assert "outside" in t.set(name, 0.0), name
+        assert t.spec(name).lo > 0
+    # actuator scales and the lockstep step are locked while armed; read-only values always
+    assert "locked" in t.set("SIM_U1_MAX", 10.0, armed=True) and t["SIM_U1_MAX"] == f32(SCALES[0])
+    assert "locked" in t.set("SIM_LOCKSTEP_DT", 0.01, armed=True)
+    assert t.set("COM_OF_LOSS_T", 3.0, armed=True) is None
+    assert "read-only" in t.set("SIM_LOCKSTEP", 1.0)
+    assert "whole number" in t.set("SYSID_MYGCS", 2.5)
