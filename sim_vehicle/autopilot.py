@@ -48,6 +48,8 @@ from sim_vehicle.frames import PHI, PSI, THETA, X, Y, Z, euler_rates_from_body_r
 from sim_vehicle.inner_loop import AttitudeGains, HoldGains, attitude_torques, climb_thrust, hold_command
 from sim_vehicle.param_table import ParamTable
 
+#: Inner-loop tick in simulated seconds (rounded to a whole number of physics steps by the callers).
+INNER_TICK_S = 0.001
 #: Window of the "setpoints are streaming at > 2 Hz" check for the switch into OFFBOARD [s].
 STREAM_WINDOW_S = 0.5
 #: Force-disarm magic number (MAVLink MAV_CMD_COMPONENT_ARM_DISARM param2).

@@ -50,6 +50,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 from sim_vehicle import frames, sensors, telemetry, wire  # noqa: E402
 from sim_vehicle.autopilot import (  # noqa: E402
     FORCE_DISARM_MAGIC,
+    INNER_TICK_S,
     Airframe,
     Autopilot,
     Decision,
@@ -70,8 +71,6 @@ log = logging.getLogger("sim_vehicle")
 
 COMP_ID = 1
 COMPANION_COMPID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
-#: Inner-loop / telemetry tick in simulated seconds (rounded to a whole number of physics steps).
-INNER_TICK_S = 0.001
 HEARTBEAT_PERIOD_S = 1.0
 #: Lockstep: re-send the last state at this wall period when no setpoint has come for a while.
 IDLE_RESEND_S = 0.2

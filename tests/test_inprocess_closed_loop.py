@@ -83,7 +83,8 @@ def test_thesis_preset_unstable_at_250hz_digital_stable(ctrl):
     e_bad, e_good = _max_err(bad), _max_err(good)
     assert e_bad[:2].max() > 2.0, e_bad
     if ctrl == "smc":
-        assert _attitude_chatter(bad) > 0.3
+        # the ringing attitude loop flips the vehicle within ~1 s: the vehicle's crash model ends it
+        assert bad.meta["outcome"]["status"] == "crashed" or _attitude_chatter(bad) > 0.3
     assert e_good.max() < 0.03 and _attitude_chatter(good) < 0.05
 
 
