@@ -2,7 +2,9 @@
 
 ``start_vehicle(*args) -> (proc, port)`` launches ``python -m sim_vehicle --out udp:127.0.0.1:PORT
 *args`` with a free PORT for the test to listen on (``udpin:127.0.0.1:PORT``); ``stop_vehicle(proc)``
-ends it (SIGINT, then kill) and returns its stdout.  :class:`Link` is a thin pymavlink helper.
+ends it (SIGINT, then kill) and returns its stdout.  :class:`Link` is a thin pymavlink helper (with
+:meth:`Link.step`, one lockstep step as the contract has it); :class:`Peer` is another MAVLink
+sender on its own UDP socket (a second GCS, a stranger) with its own parser.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from pathlib import Path
 os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink import mavutil  # noqa: E402
+from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 COMPANION_COMPID = 191
@@ -78,6 +81,7 @@ class Link:
             self.conn.setup_signing(signing_key, sign_outgoing=True)
         self.mav = self.conn.mav
         self.queue: queue.Queue = queue.Queue()
+        self.skipped: list = []  # messages :meth:`step` passed over
         self._running = True
         self._thread = threading.Thread(target=self._reader, daemon=True)
         self._thread.start()
@@ -164,3 +168,80 @@ class Link:
         m = self.recv("PARAM_VALUE", timeout, cond=lambda m: m.param_id == name)
         assert m is not None, f"no PARAM_VALUE for {name}"
         return m.param_value
+
+    def set_param(self, name: str, value: float, timeout: float = 5.0) -> float:
+        """PARAM_SET; returns the value the vehicle echoes (unchanged if it refused)."""
+        self.mav.param_set_send(self.sysid, 1, name.encode(), value, mavutil.mavlink.MAV_PARAM_TYPE_REAL32)
+        m = self.recv("PARAM_VALUE", timeout, cond=lambda m: m.param_id == name)
+        assert m is not None, f"no PARAM_VALUE for {name}"
+        return m.param_value
+
+    #: time_boot_ms of the last lockstep reply (the stamp of the next setpoint).
+    last_ms = 0
+
+    def step(self, thrust: float = 0.0, roll: float = 0.0, pitch: float = 0.0, yaw: float = 0.0, timeout=5.0):
+        """One lockstep step: SET_ACTUATOR_CONTROL_TARGET stamped with the last reply's time, then the
+        LOCAL_POSITION_NED of the new instant (None if none came within ``timeout``)."""
+        self.mav.set_actuator_control_target_send(
+            self.last_ms * 1000, 0, self.sysid, 1, [roll, pitch, yaw, thrust, 0, 0, 0, 0]
+        )
+        deadline = time.monotonic() + timeout
+        while (left := deadline - time.monotonic()) > 0:
+            try:
+                _t, m = self.queue.get(timeout=min(left, 0.2))
+            except queue.Empty:
+                continue
+            if m.get_type() == "LOCAL_POSITION_NED" and m.time_boot_ms > self.last_ms:
+                self.last_ms = m.time_boot_ms
+                return m
+            self.skipped.append(m)
+        return None
+
+    def texts(self) -> list[str]:
+        """STATUSTEXTs skipped by :meth:`step` and queued since (both consumed)."""
+        msgs = self.skipped + [m for _t, m in self.drain()]
+        self.skipped = []
+        return [m.text for m in msgs if m.get_type() == "STATUSTEXT"]
+
+
+class Peer:
+    """Another MAVLink sender on its own UDP socket (sysid / compid of its own) talking to ``address``."""
+
+    def __init__(self, address: tuple[str, int], sysid: int = 255, compid: int = 190) -> None:
+        self.address = address
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.05)
+        self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self.parser = mavlink.MAVLink(None)
+        self.parser.robust_parsing = True
+
+    def send(self, msg) -> None:
+        self.sock.sendto(bytes(msg.pack(self.mav)), self.address)
+        self.mav.seq = (self.mav.seq + 1) % 256
+
+    def heartbeat(self) -> None:
+        self.send(self.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0))
+
+    def messages(self, seconds: float) -> list:
+        """Everything received within ``seconds`` wall seconds."""
+        out: list = []
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            try:
+                data, _ = self.sock.recvfrom(65535)
+            except (TimeoutError, BlockingIOError):
+                continue
+            out += [m for m in (self.parser.parse_buffer(data) or []) if m.get_type() != "BAD_DATA"]
+        return out
+
+    def recv(self, mtype: str, timeout: float = 3.0, cond=None):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            for m in self.messages(0.05):
+                if m.get_type() == mtype and (cond is None or cond(m)):
+                    return m
+        return None
+
+    def close(self) -> None:
+        self.sock.close()
