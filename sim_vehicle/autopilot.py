@@ -119,7 +119,8 @@ class Settings:
     """The autopilot's parameters in SI units, read from the parameter table.
 
     loss_timeout [s] (offboard clock); hover_time [s] (FAILSAFE_HOVER before LAND); land_speed [m/s];
-    stale_time [s] (offboard clock); disarm_land, disarm_preflight [s] or None (disabled); crash_speed
+    stale_time [s] (offboard clock); disarm_land, disarm_preflight [s] or None (disabled), land_disarm
+    [s] or None: the disarm delay once LAND has touched down (default: disarm_land); crash_speed
     [m/s]; crash_tilt, flip_tilt [rad]; attitude and hold gains; scales U1..U4 max [N, N·m];
     loss_action_land (PX4 COM_OBL_RC_ACT = Land); thrust_is_thrust; climb_up, climb_down [m/s].
     """
@@ -130,6 +131,7 @@ class Settings:
     stale_time: float
     disarm_land: float | None
     disarm_preflight: float | None
+    land_disarm: float | None
     crash_speed: float
     crash_tilt: float
     flip_tilt: float
@@ -167,6 +169,7 @@ def read_settings(table: ParamTable, names: ParamNames) -> Settings:
         stale_time=get("stale_time", 0.05),
         disarm_land=delay("disarm_land"),
         disarm_preflight=delay("disarm_preflight"),
+        land_disarm=delay("land_disarm") if "land_disarm" in names else delay("disarm_land"),
         crash_speed=get("crash_speed", 3.0),
         crash_tilt=get("crash_tilt", math.radians(60.0)),
         flip_tilt=get("flip_tilt", 0.5 * math.pi),
@@ -440,11 +443,13 @@ class Autopilot:
             self._enter(Mode.LAND, t, state, failsafe=True)
             events.append(Event(SEV_CRITICAL, "Failsafe: landing"))
         # auto-disarm: landed (after a flight, or in LAND) for the delay; or no take-off at all
-        if landed and s.disarm_land is not None and (self._took_off or self.mode == Mode.LAND):
+        in_land = self.mode == Mode.LAND
+        delay = s.land_disarm if in_land else s.disarm_land
+        if landed and delay is not None and (self._took_off or in_land):
             since = self._landed_since if self._landed_since is not None else t
-            if self.mode == Mode.LAND:
+            if in_land:
                 since = max(since, self.mode_since)
-            if t - since >= s.disarm_land:
+            if t - since >= delay:
                 self.disarm()
                 events.append(Event(SEV_INFO, "Landed: disarmed"))
                 return

@@ -179,6 +179,14 @@ class Personality:
                 ),
                 ParamSpec("LAND_SPEED", 50.0, 30.0, 200.0, "cm/s", "descent speed in LAND"),
                 ParamSpec(
+                    "SIM_LAND_DISARM",
+                    1.0,
+                    0.1,
+                    10.0,
+                    "s",
+                    "LAND disarms this long after touchdown (land detector)",
+                ),
+                ParamSpec(
                     "PILOT_SPEED_UP", 250.0, 50.0, 500.0, "cm/s", "climb rate at thrust 1 (climb-rate thrust)"
                 ),
                 ParamSpec(
@@ -292,6 +300,7 @@ PERSONALITIES: dict[str, Personality] = {
             "land_speed": ("LAND_SPEED", 0.01),
             "disarm_land": ("DISARM_DELAY", 1.0),
             "disarm_preflight": ("DISARM_DELAY", 1.0),
+            "land_disarm": ("SIM_LAND_DISARM", 1.0),
             "guided_options": ("GUID_OPTIONS", 1.0),
             "climb_up": ("PILOT_SPEED_UP", 0.01),
             "climb_down": ("PILOT_SPEED_DN", 0.01),
