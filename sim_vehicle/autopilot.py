@@ -184,7 +184,8 @@ def read_settings(table: ParamTable, names: ParamNames) -> Settings:
 
 
 class ContactLike(Protocol):
-    """A touchdown as the physics reports it (``sim_vehicle.dynamics.Contact``)."""
+    """A touchdown as the physics reports it (``sim_vehicle.dynamics.Contact``: vertical speed and
+    tilt at impact; ``count`` numbers the touchdowns since the physics' reset)."""
 
     count: int
     vertical_speed: float
@@ -245,11 +246,10 @@ class Autopilot:
         self._took_off = False
         self._landed_since: float | None = None
         self._touchdowns = 0
-        #: Touchdown estimate for a physics without its own report (see :func:`fly_ticks`).
-        self.contact_estimate = _StateContact()
         self.u[:] = 0.0
 
-    def _refresh(self) -> Settings:
+    def current_settings(self) -> Settings:
+        """The settings, re-read from the table if a parameter changed since the last call."""
         if self.table.version != self._settings_version:
             self.settings = read_settings(self.table, self.names)
             self._settings_version = self.table.version
@@ -362,10 +362,8 @@ class Autopilot:
         touchdown report (a new ``count`` is a new touchdown); max_tilt [rad]: largest tilt since
         the previous call, if the physics tracks it (else the current tilt is used).
         """
-        s = self._refresh()
+        s = self.current_settings()
         events: list[Event] = []
-        if isinstance(state, np.ndarray):
-            state = state.tolist()  # scalar math on Python floats (numpy scalars are much slower)
         if not self.crashed:
             self._crash_check(state, contact, max_tilt, s, events)
         if self.armed:
@@ -380,8 +378,7 @@ class Autopilot:
         """The crash check alone (after a physics call, so a touchdown is reported at once)."""
         events: list[Event] = []
         if not self.crashed:
-            st = state.tolist() if isinstance(state, np.ndarray) else state
-            self._crash_check(st, contact, max_tilt, self._refresh(), events)
+            self._crash_check(state, contact, max_tilt, self.current_settings(), events)
         return events
 
     def _crash_check(
@@ -399,7 +396,8 @@ class Autopilot:
                 speed, tilt_deg = contact.vertical_speed, math.degrees(contact.tilt)
                 text = f"Crash: impact {speed:.1f} m/s, tilt {tilt_deg:.0f} deg"
         if not text:
-            tilt = max(tilt_of(state), max_tilt or 0.0)
+            # the physics' running maximum includes the current tilt; without one, the state's
+            tilt = max_tilt if max_tilt is not None else tilt_of(state)
             if tilt > s.flip_tilt:
                 text = f"Crash: flipped, tilt {math.degrees(tilt):.0f} deg"
         if text:
@@ -468,12 +466,16 @@ class Autopilot:
             return
         af = self.airframe
         mode = self.mode
+        sp = self.setpoint
+        fresh = clock - self.setpoint_clock <= s.stale_time
+        if mode == Mode.OFFBOARD and fresh and isinstance(sp, ActuatorSetpoint) and not self._timed_out:
+            u[:] = sp.u  # the common case first: a fresh direct command
+            return
+        if isinstance(state, np.ndarray):
+            state = state.tolist()  # scalar math on Python floats (numpy scalars are much slower)
         if mode == Mode.OFFBOARD:
             sp = self.setpoint
             if isinstance(sp, ActuatorSetpoint) and not self._timed_out:
-                if clock - self.setpoint_clock <= s.stale_time:
-                    u[:] = sp.u
-                    return
                 if not self.stale:
                     self.stale = True
                     self._stale_psi = float(state[PSI])
@@ -540,7 +542,7 @@ class Autopilot:
     def steady_for(self, clock: float, landed: bool = True) -> float:
         """Offboard-clock seconds for which :attr:`u` stays constant without new input (0 = it is
         recomputed every tick): disarmed on the ground, or a fresh actuator setpoint until it goes
-        stale.  (Disarmed in the air it falls: ticked, so that the touchdown is seen.)"""
+        stale.  (Disarmed in the air it falls: ticked, so that telemetry follows the fall.)"""
         if not self.armed:
             return math.inf if landed else 0.0
         if self.mode == Mode.OFFBOARD and isinstance(self.setpoint, ActuatorSetpoint) and not self.stale:
@@ -598,28 +600,6 @@ class SetpointArbiter:
             self.last_stamp_us = stamp_us
 
 
-class _StateContact:
-    """Touchdown reports estimated from the state before and after each physics call, for a physics
-    that reports none itself (``Vehicle.contact``): impact speed and tilt are those of the last state
-    seen in the air (one physics call earlier, ≤ 1 ms while the command changes per tick)."""
-
-    def __init__(self) -> None:
-        self.count = 0
-        self.vertical_speed = 0.0
-        self.tilt = 0.0
-        self.max_tilt = 0.0
-        self._air: tuple[float, float] | None = None
-
-    def before(self, state: Any, landed: bool) -> None:
-        self._air = None if (landed or state[Z] <= 0.0) else (max(-float(state[5]), 0.0), tilt_of(state))
-
-    def after(self, state: Any, landed: bool) -> None:
-        if self._air is not None and (landed or state[Z] <= 0.0):
-            self.count += 1
-            self.vertical_speed, self.tilt = self._air
-            self.max_tilt = self.tilt
-
-
 def fly_ticks(
     vehicle: Any,
     autopilot: Autopilot,
@@ -636,22 +616,17 @@ def fly_ticks(
     setpoint; in process: the time of the actuation), or None when it is simulated time itself (real
     time).  ``on_tick(events)`` runs after every physics call (the server's telemetry and truth
     log) with the autopilot's announcements; after the last call the crash check runs once more, so
-    a touchdown in this call is reported by its end.
+    a touchdown in this call is reported by its end.  Touchdowns are the physics' own reports
+    (``vehicle.contact``, ``vehicle.airborne_max_tilt``, checked in every physics step), so a long
+    constant-command call misses none.
     """
     dt = vehicle.config.dt
-    physics_contact = hasattr(vehicle, "contact")
-    est = None if physics_contact else autopilot.contact_estimate
     events: list[Event] = []
     while steps > 0:
         t = vehicle.t
         now = t if clock is None else clock
-        st = vehicle.state.tolist()
         landed = vehicle.landed
-        if physics_contact:
-            events = autopilot.update(t, now, st, landed, vehicle.contact, vehicle.airborne_max_tilt)
-        else:
-            events = autopilot.update(t, now, st, landed, est if est.count else None)  # type: ignore[union-attr]
-            est.before(st, landed)  # type: ignore[union-attr]
+        events = autopilot.update(t, now, vehicle.state, landed, vehicle.contact, vehicle.airborne_max_tilt)
         n = min(steps_per_tick, steps)
         if n < steps and not events:
             steady = autopilot.steady_for(now, landed)
@@ -661,14 +636,9 @@ def fly_ticks(
                 else:
                     n = min(steps, max(n, int(steady / dt + 1e-9) // steps_per_tick * steps_per_tick))
         vehicle.step(autopilot.u, n * dt)
-        if est is not None:
-            est.after(vehicle.state, vehicle.landed)
         steps -= n
         if steps > 0 and on_tick is not None:
             on_tick(events)
-    if physics_contact:
-        events = events + autopilot.check(vehicle.state, vehicle.contact, vehicle.airborne_max_tilt)
-    else:
-        events = events + autopilot.check(vehicle.state, est if est.count else None)  # type: ignore[union-attr]
+    events = events + autopilot.check(vehicle.state, vehicle.contact, vehicle.airborne_max_tilt)
     if on_tick is not None:
         on_tick(events)

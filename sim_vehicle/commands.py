@@ -80,15 +80,18 @@ def decode_actuator_target(
     """SET_ACTUATOR_CONTROL_TARGET → :class:`ActuatorSetpoint`, or the rejection reason."""
     if group != 0:
         return "unsupported_group"
-    c = [float(x) for x in controls[:4]]
-    if not all(math.isfinite(x) for x in c):
+    r, p, y, t = float(controls[0]), float(controls[1]), float(controls[2]), float(controls[3])
+    if not (math.isfinite(r) and math.isfinite(p) and math.isfinite(y) and math.isfinite(t)):
         return "non_finite"
-    if not (all(_in_range(x, -1.0, 1.0) for x in c[:3]) and _in_range(c[3], 0.0, 1.0)):
+    lo, hi = -1.0 - RANGE_TOL, 1.0 + RANGE_TOL
+    if not (lo <= r <= hi and lo <= p <= hi and lo <= y <= hi and -RANGE_TOL <= t <= hi):
         return "out_of_range"
-    c = [min(max(x, -1.0), 1.0) for x in c[:3]] + [min(max(c[3], 0.0), 1.0)]
-    tau_frd = (c[0] * scales[1], c[1] * scales[2], c[2] * scales[3])
-    tau_m = frames.flu_from_frd(tau_frd)
-    return ActuatorSetpoint(np.array([c[3] * scales[0], *tau_m], dtype=float))
+    r = min(max(r, -1.0), 1.0)
+    p = min(max(p, -1.0), 1.0)
+    y = min(max(y, -1.0), 1.0)
+    t = min(max(t, 0.0), 1.0)
+    tx, ty, tz = frames.flu_from_frd((r * scales[1], p * scales[2], y * scales[3]))
+    return ActuatorSetpoint(np.array((t * scales[0], tx, ty, tz)))
 
 
 def decode_attitude_target(

@@ -93,7 +93,7 @@ M = mavlink
 DEFAULT_RATES_HZ = {
     M.MAVLINK_MSG_ID_ATTITUDE: 200.0,
     M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 200.0,
-    M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50.0,
+    M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 10.0,
     M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0,
     M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 10.0,
     M.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
@@ -160,6 +160,8 @@ class Counters:
             "received": dict(sorted(self.received.items())),
             "rejected": dict(sorted(self.rejected.items())),
             "rejected_total": sum(self.rejected.values()),
+            # the vehicle process's CPU time [s]: with received.lockstep_steps, its share of a lockstep loop
+            "cpu_s": round(time.process_time(), 3),
         }
 
 
@@ -205,23 +207,25 @@ class StreamProfile:
         self.next_any = min(self.next_any, t)
 
     def due(self, t: float, skip_state: bool) -> list[int]:
-        """Message ids due at simulated time ``t`` (advancing their schedule)."""
+        """Message ids due at simulated time ``t`` (advancing their schedule).  With
+        ``skip_state`` the state streams are not sent (they follow the lockstep steps) and not
+        scheduled: the next check is at the next other stream's time."""
         if t + 1e-9 < self.next_any:
             return []
         out = []
         nxt = math.inf
         for mid, iv in self.intervals.items():
-            if iv <= 0.0:
+            if iv <= 0.0 or (skip_state and mid in STATE_STREAMS):
                 continue
             d = self.next_due[mid]
             if t + 1e-9 >= d:
-                if not (skip_state and mid in STATE_STREAMS):
-                    out.append(mid)
+                out.append(mid)
                 d += iv
                 if d <= t:
                     d = t + iv
                 self.next_due[mid] = d
-            nxt = min(nxt, d)
+            if d < nxt:
+                nxt = d
         self.next_any = nxt
         return out
 
@@ -615,6 +619,7 @@ class VehicleServer:
             self.truth.append(self._boot, self.vehicle.t, self.vehicle.state)
 
     def _lockstep_step(self, owner: Peer, now: float) -> None:
+        self.counters.received["lockstep_steps"] += 1
         n = max(1, round(self.table["SIM_LOCKSTEP_DT"] / self.config.dt))
         self._free_running = False
         self._advance(n, now, lockstep_step=True)
@@ -806,10 +811,7 @@ class VehicleServer:
         if not self.personality.actuator_setpoints:
             self._reject("unsupported_setpoint", now)
             return
-        t = self.table
-        sp = decode_actuator_target(
-            list(controls), group, (t["SIM_U1_MAX"], t["SIM_U2_MAX"], t["SIM_U3_MAX"], t["SIM_U4_MAX"])
-        )
+        sp = decode_actuator_target(controls, group, self.autopilot.current_settings().scales)
         if isinstance(sp, str):
             self._reject(sp, now)
             return
@@ -838,7 +840,7 @@ class VehicleServer:
             owner_key,
             stamp_us if lock else None,
             clock,
-            ap.settings.loss_timeout,
+            ap.current_settings().loss_timeout,
             telemetry.us(self.vehicle.t),
         )
         if verdict not in ("apply", "resend"):
@@ -1154,7 +1156,7 @@ class VehicleServer:
             ap.armed
             and ap.mode != Mode.OFFBOARD
             and not idle_on_ground
-            and now - self._last_setpoint_wall > ap.settings.loss_timeout
+            and now - self._last_setpoint_wall > ap.current_settings().loss_timeout
         )
 
     def _idle_tick(self, now: float) -> None:

@@ -4,7 +4,7 @@ Per lockstep step the vehicle parses one setpoint and sends ATTITUDE + LOCAL_POS
 pymavlink builds a message object and parses byte by byte (≈ 45 µs to parse a setpoint, ≈ 15 µs
 to pack a message on this machine), which is most of the vehicle's share of the loop.  This module
 does exactly the same framing with one ``struct`` call per frame, using pymavlink's own wire
-formats, CRC extras and CRC (``x25crc``, fastcrc-backed when installed) — so nothing here is
+formats, CRC extras and CRC function (fastcrc's when pymavlink uses it) — so nothing here is
 hand-typed MAVLink — and only for unsigned frames: with signing on, and for every other message,
 the server uses pymavlink.  tests/test_vehicle_mavlink_wire.py checks the bytes against pymavlink's.
 """
@@ -21,8 +21,16 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
 _HEADER = struct.Struct("<BBBBBBBHB")
 _CRC = struct.Struct("<H")
-_x25 = mavlink.x25crc
+#: pymavlink's CRC-16/MCRF4XX: fastcrc's function when pymavlink found it, else its own class.
+_mcrf4xx = getattr(mavlink, "mcrf4xx", None)
 MAGIC_V2 = mavlink.PROTOCOL_MARKER_V2
+
+
+def _crc(buf: bytes) -> int:
+    if _mcrf4xx is not None:
+        return int(_mcrf4xx(buf, 0xFFFF))
+    return int(mavlink.x25crc(buf).crc)
+
 
 _ATTITUDE = mavlink.MAVLink_attitude_message
 _LOCAL_POSITION = mavlink.MAVLink_local_position_ned_message
@@ -48,8 +56,7 @@ def _frame(mav: Any, cls: Any, payload: bytes) -> bytes:
     )
     mav.seq = (mav.seq + 1) % 256
     body = head[1:] + payload[:plen]
-    crc = _x25(body + bytes((cls.crc_extra,))).crc
-    return head[:1] + body + _CRC.pack(crc)
+    return head[:1] + body + _CRC.pack(_crc(body + bytes((cls.crc_extra,))))
 
 
 def state_frames(
@@ -86,7 +93,7 @@ def parse_setpoint(data: bytes) -> tuple[int, int, int, tuple[Any, ...]] | None:
     size = cls.unpacker.size
     if plen > size or plen == 0:
         return None
-    if _x25(data[1 : 10 + plen] + bytes((cls.crc_extra,))).crc != _CRC.unpack_from(data, 10 + plen)[0]:
+    if _crc(data[1 : 10 + plen] + bytes((cls.crc_extra,))) != _CRC.unpack_from(data, 10 + plen)[0]:
         return None
     payload = data[10 : 10 + plen]
     if plen < size:

@@ -96,7 +96,7 @@ def test_telemetry_rates_params_and_requests(vehicle):
     for name in ("ATTITUDE", "LOCAL_POSITION_NED"):
         assert 190 <= count.get(name, 0) <= 375, (name, count)
     for name, lo, hi in (
-        ("ATTITUDE_QUATERNION", 45, 100),
+        ("ATTITUDE_QUATERNION", 9, 25),
         ("GLOBAL_POSITION_INT", 9, 25),
         ("SERVO_OUTPUT_RAW", 9, 25),
         ("HEARTBEAT", 1, 3),
