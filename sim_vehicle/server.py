@@ -526,9 +526,11 @@ class VehicleServer:
         return telemetry.heartbeat(self.mav_out, self.personality.mav_autopilot, base, custom, status)
 
     def _built_now(self, mid: int) -> bytes | None:
-        """The packed message ``mid`` for the current instant (built once per instant)."""
+        """The packed message ``mid`` for the current instant (built once per instant, unless the
+        link is signed: then every copy is packed afresh, because a receiver's replay check refuses
+        a signed frame it has seen, or one older than the last it accepted)."""
         t = self.vehicle.t
-        if t != self._built_t:
+        if t != self._built_t or not self._fast:
             self._built.clear()
             self._built_t = t
         buf = self._built.get(mid)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import socket
+import time
 
 import numpy as np
 from pymavlink import mavutil
@@ -218,3 +219,17 @@ def test_bad_input_storm_in_flight(vehicle):
     ):
         assert rejected.get(reason, 0) > 0, (reason, rejected)
     assert counters["rejected_total"] >= 5_000
+
+
+def test_signed_lockstep_resends_are_freshly_signed(vehicle):
+    """In lockstep with signing, the state the vehicle repeats while it waits (and everything else)
+    is signed afresh each time: a receiver's replay check accepts every copy, then the steps."""
+    _proc, link = vehicle("--lockstep", "--signing-key", PASSPHRASE, signing_key=KEY)
+    link.drain()
+    time.sleep(1.2)
+    idle = [m for _t, m in link.drain() if m.get_type() == "LOCAL_POSITION_NED"]
+    assert len(idle) >= 4 and {m.time_boot_ms for m in idle} == {0}  # 5 Hz, all accepted
+    assert link.arm().result == M.MAV_RESULT_ACCEPTED
+    for i in range(20):
+        lp = link.step(0.0)
+        assert lp is not None and lp.time_boot_ms == 4 * (i + 1)
