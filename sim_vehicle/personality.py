@@ -311,3 +311,25 @@ PERSONALITIES: dict[str, Personality] = {
         estimator_message="EKF_STATUS_REPORT",
     ),
 }
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m sim_vehicle.personality [sim|px4|ardupilot]``: the parameter tables of
+    docs/vehicle.md (defaults for the Table 4.1 airframe)."""
+    import sys
+
+    from sim_vehicle.param_table import markdown_table
+
+    names = (argv if argv is not None else sys.argv[1:]) or list(PERSONALITIES)
+    for name in names:
+        if name not in PERSONALITIES:
+            print(f"unknown personality {name!r}; one of {', '.join(PERSONALITIES)}", file=sys.stderr)
+            return 2
+        print(f"#### `--personality {name}`\n")
+        print(markdown_table(PERSONALITIES[name].specs(VehicleParams(), lockstep=name == "sim")))
+        print()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
