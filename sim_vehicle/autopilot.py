@@ -10,9 +10,10 @@ Two clocks are passed in, both in seconds:
 
 * ``t`` — simulated time (the vehicle's own flight: hover time, landed-disarm delay, inner loop);
 * ``clock`` — the *offboard clock*, on which everything that waits for a companion is timed
-  (offboard-loss timeout, setpoint staleness, pre-flight disarm, stream-owner release).  It is
-  simulated time in real-time runs and the wall clock in lockstep, where simulated time only passes
-  when setpoints arrive.
+  (offboard-loss timeout, setpoint staleness, pre-flight disarm, stream-owner release).  In lockstep
+  it is the wall clock (simulated time only passes when setpoints arrive); in real time the
+  simulated time the wall clock stands for (a busy vehicle process catching up is not a silent
+  companion); in process the time of the last actuation.
 
 Modes (internal; :mod:`sim_vehicle.personality` maps them to each autopilot family's numbers)::
 

@@ -18,7 +18,9 @@ Who may command.  Setpoints are taken from the *stream owner* only (contract C3.
 :class:`sim_vehicle.autopilot.SetpointArbiter`); OFFBOARD asked for by anybody else is denied.
 
 Clock.  Without ``--lockstep`` the physics follows the wall clock × ``speedup``; telemetry is due in
-simulated time.  With ``--lockstep`` (sim personality) every setpoint of the owner with a new stamp
+simulated time, and the companion-facing timers (offboard loss, setpoint staleness) run on the
+simulated time the wall clock stands for, so that a stall of this process is not taken for a silent
+companion.  With ``--lockstep`` (sim personality) every setpoint of the owner with a new stamp
 advances the physics by SIM_LOCKSTEP_DT and is answered at once, in one datagram, by ATTITUDE and
 LOCAL_POSITION_NED stamped with the new time; a resent setpoint (same stamp) is answered with the
 current state and does not step.  Timers that wait for the companion count wall time then; when the
@@ -605,8 +607,9 @@ class VehicleServer:
 
     # ------------------------------------------------------------------ physics
     def _advance(self, steps: int, wall: float, lockstep_step: bool) -> None:
-        """``steps`` physics steps under the autopilot; telemetry due on the way."""
-        lock_clock = wall if self.lockstep else None
+        """``steps`` physics steps under the autopilot; telemetry due on the way (a lockstep step
+        sends what is due once, at its end: the step is one instant for its peers)."""
+        clock = self._offboard_clock(wall)
         ticks = self.truth is not None and not lockstep_step
 
         def on_tick(events: list[Event]) -> None:
@@ -614,11 +617,14 @@ class VehicleServer:
                 self._events(events)
             if ticks:
                 self.truth.append(self._boot, self.vehicle.t, self.vehicle.state)  # type: ignore[union-attr]
-            self._send_due_streams(lockstep_step)
+            if not lockstep_step:
+                self._send_due_streams(False)
 
-        fly_ticks(self.vehicle, self.autopilot, steps, self._steps_per_tick, lock_clock, on_tick)
-        if lockstep_step and self.truth is not None:
-            self.truth.append(self._boot, self.vehicle.t, self.vehicle.state)
+        fly_ticks(self.vehicle, self.autopilot, steps, self._steps_per_tick, clock, on_tick)
+        if lockstep_step:
+            self._send_due_streams(True)
+            if self.truth is not None:
+                self.truth.append(self._boot, self.vehicle.t, self.vehicle.state)
 
     def _lockstep_step(self, owner: Peer, now: float) -> None:
         self.counters.received["lockstep_steps"] += 1
@@ -831,7 +837,14 @@ class VehicleServer:
         self._accept_setpoint(peer, (peer.key, src, comp), sp, int(time_boot_ms) * 1000, now)
 
     def _offboard_clock(self, wall: float) -> float:
-        return wall if self.lockstep else self.vehicle.t
+        """The clock the companion-facing timers run on [s]: wall time in lockstep; in real time the
+        simulated time the wall clock stands for (where the physics should be, not where a busy
+        vehicle process has got to), so that a stall of this process, whose queued setpoints are
+        read before it catches up, is not taken for a silent companion."""
+        if self.lockstep:
+            return wall
+        anchor = self._anchor
+        return anchor[1] + (wall - anchor[0]) * self.opt.speedup
 
     def _accept_setpoint(self, peer: Peer, owner_key: tuple, sp, stamp_us: int, now: float) -> None:
         ap = self.autopilot
