@@ -1205,7 +1205,7 @@ class VehicleServer:
         """Physics steps until the next stream is due (for chunking constant-command stretches)."""
         t, dt = self.vehicle.t, self.config.dt
         due = min((p.next_any for p in self._profiles if p.peers), default=t + 1.0)
-        return max(self._steps_per_tick, math.ceil((due - t) / dt - 1e-6))
+        return max(1, math.ceil((due - t) / dt - 1e-6))
 
     def _wait(self, now: float, next_hb: float) -> None:
         wake = next_hb
