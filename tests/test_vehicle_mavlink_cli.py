@@ -109,7 +109,7 @@ def test_two_outputs_both_get_telemetry_and_may_command(vehicle):
 def test_latency_and_loss_impairment(vehicle):
     _proc, link = vehicle("--latency", "150", "--loss", "0.5", "--seed", "3")
     rtts = []
-    for _ in range(8):  # some commands or acks are lost (p = 0.25 that a round trip survives)
+    for _ in range(24):  # some commands or acks are lost (p = 0.25 that a round trip survives)
         t0 = time.monotonic()
         ack = link.command(M.MAV_CMD_REQUEST_MESSAGE, float(M.MAVLINK_MSG_ID_AUTOPILOT_VERSION), timeout=0.45)
         if ack is not None:
