@@ -87,7 +87,8 @@ def test_thesis_preset_unstable_at_250hz_digital_stable(ctrl):
     e_bad, e_good = _max_err(bad), _max_err(good)
     assert e_bad[:2].max() > 2.0, e_bad
     if ctrl == "smc":
-        assert _attitude_chatter(bad, t_from=0.2) > 0.3  # it rings, flips and crashes early on
+        # it rings, flips and crashes early on: the vehicle's crash model ends the run
+        assert bad.meta["outcome"]["status"] == "crashed" or _attitude_chatter(bad, t_from=0.2) > 0.3
     assert e_good.max() < 0.03 and _attitude_chatter(good) < 0.05
 
 
