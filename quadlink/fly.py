@@ -1,37 +1,44 @@
-"""Flight orchestration over MAVLink: connect, prepare, fly one trajectory, land, report.
+"""One MAVLink flight (``quadlink fly``): the sequence, its gates, the envelope and the outcome.
 
-Sequence (``quadlink fly``), all over one :class:`~quadlink.link.MavlinkSession`:
+MAVSDK-Python's offboard shape — connection string, wait for health, arm, pre-stream, offboard,
+fly, stop — with a pre-flight gate at every step (each refusal is one line and exit code 3):
 
-1. listen on the UDP port and wait for the vehicle's HEARTBEAT (``--timeout``; none → exit 1);
-2. read the actuator scales ``SIM_U1_MAX..SIM_U4_MAX`` (PARAM_REQUEST_READ); find out whether the
-   vehicle runs in lockstep (``--lockstep``, else its ``SIM_LOCKSTEP`` parameter if it publishes one,
-   else whether its telemetry clock advances on its own) and, in lockstep, set ``SIM_LOCKSTEP_DT`` to
-   the control period;
-3. ask for ATTITUDE and LOCAL_POSITION_NED at the control rate (MAV_CMD_SET_MESSAGE_INTERVAL);
-4. stream idle setpoints for :data:`PRESTREAM_S` of vehicle time, then switch to OFFBOARD
-   (MAV_CMD_DO_SET_MODE, custom mode 1) and arm (MAV_CMD_COMPONENT_ARM_DISARM);
-5. fly the reference with the shared loop (:func:`quadlink.loop.run`) — the trajectory starts on the
-   ground, so take-off is part of it;
-6. land by handing over to the vehicle's LAND mode (custom mode 3), which descends at its own
-   ``SIM_LAND_SPEED`` holding x/y and disarms on touchdown; in lockstep the companion keeps the
-   vehicle's clock running with (ignored) setpoints until it reports disarmed.  If it is still armed
-   after the landing timeout, send a disarm.  With ``--no-land`` hand over to the vehicle's hold
-   mode instead (sim-vehicle STANDBY: holds the position and yaw it has on entry, armed).
+1. open the link (``--connect URL``, :mod:`quadlink.link.endpoint`) and wait for the vehicle's
+   HEARTBEAT (gate: heartbeat);
+2. refuse an airborne vehicle (the trajectory starts on the ground);
+3. the autopilot profile (:mod:`quadlink.profiles`) prepares the connection — telemetry at
+   ``--rate``, actuator scales and lockstep (sim only) — and checks the parameters the output mode
+   relies on (gate: parameters; e.g. ArduPilot GUID_OPTIONS bit 3);
+4. wait until the vehicle's attitude and local-position estimate is valid (gate: health);
+5. stream idle setpoints for :data:`PRESTREAM_S` of vehicle time, measuring the telemetry rate
+   (gate: ≥ :data:`RATE_GATE` × ``--rate``, else the discrete-time stability check at the
+   measured rate);
+6. arm and switch to the offboard mode in the profile's order, each confirmed by HEARTBEAT
+   (gate: mode confirmed);
+7. fix the anchor (``--anchor start``: the pose now) and fly the reference with
+   :func:`quadlink.loop.run`, checking the vehicle monitor (:mod:`quadlink.link.monitor`) and the
+   abort envelope (:mod:`quadlink.link.envelope`) after every step;
+8. hand over to the vehicle's LAND and watch it to touchdown and disarm (``--no-land``: its hold
+   mode instead).
 
-The reference starts on the ground at the origin, so a flight starts only from a vehicle that
-reports itself landed (EXTENDED_SYS_STATE ``ON_GROUND``; without one, a disarmed HEARTBEAT); an
-airborne vehicle is refused before anything is sent to it.
-
-Ctrl-C, a lost vehicle (no fresh telemetry for ``lost_timeout``) or any link failure switch the vehicle
-to LAND (best effort), keep the log, and return a non-zero exit code.  Times are the vehicle's.
+Anything going wrong ends the flight with LAND where that is still possible, and an exit code naming
+the cause: 0 complete, 1 flight failed (vehicle failure, vehicle lost, link), 2 usage, 3 pre-flight
+gate refused, 4 abort envelope → LAND, 130 SIGINT, 143 SIGTERM.  The outcome is in ``metrics.json``
+and the flight.npz meta (``"outcome": {"status", "cause", "exit_code"}``).  Times are the vehicle's.
 """
 
 from __future__ import annotations
 
+import contextlib
+import inspect
+import logging
 import math
+import signal
 import sys
 import tempfile
+import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
@@ -39,31 +46,127 @@ from typing import Any, TextIO
 import numpy as np
 
 from quadlink import link
+from quadlink.link.codec import mavlink
+from quadlink.link.monitor import DONE, FLYING, LANDING, STARTING, VehicleMonitor
 from quadlink.loop import run
 from quadlink.model import ModelFileError, NominalModel
+from quadlink.profiles import (
+    PROFILE_NAMES,
+    AutopilotProfile,
+    Context,
+    GateRefusedError,
+    Preparation,
+    get_profile,
+)
 from quadlink.record import FlightRecord
+
+log = logging.getLogger(__name__)
 
 #: Vehicle-time length of the setpoint stream before the switch to OFFBOARD [s] (PX4 enables
 #: offboard only after more than 1 s of setpoints, docs.px4.io "Offboard Mode").
 PRESTREAM_S = 1.2
 #: Vehicle-time limit for the LAND phase beyond the descent itself [s].
 LAND_MARGIN_S = 10.0
-#: Descent speed assumed when the vehicle does not publish SIM_LAND_SPEED [m/s].
-DEFAULT_LAND_SPEED = 0.7
+#: The telemetry-rate gate: the measured rate must reach this fraction of ``--rate``.
+RATE_GATE = 0.8
+#: Default abort envelope: position error [m], tilt [deg]; the altitude limit defaults to the
+#: trajectory's highest point plus ALT_MARGIN_M.
+DEFAULT_MAX_POS_ERROR = 3.0
+DEFAULT_MAX_TILT_DEG = 60.0
+ALT_MARGIN_M = 2.0
 
-EXIT_OK, EXIT_FLIGHT_ERROR, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
-
-
-#: Lockstep watchdogs [wall s]: the companion gives up after LOCKSTEP_LOST_TIMEOUT without fresh
-#: telemetry, the vehicle's offboard-loss failsafe (COM_OF_LOSS_T) fires LOCKSTEP_FAILSAFE_MARGIN later.
-LOCKSTEP_LOST_TIMEOUT = 2.0
-LOCKSTEP_FAILSAFE_MARGIN = 3.0
+EXIT_OK, EXIT_FLIGHT_FAILED, EXIT_USAGE, EXIT_REFUSED, EXIT_ABORTED = 0, 1, 2, 3, 4
+EXIT_SIGINT, EXIT_SIGTERM = 130, 143
+#: Outcome status of each exit code (``metrics.json`` "outcome").
+STATUS = {
+    EXIT_OK: "complete",
+    EXIT_FLIGHT_FAILED: "failed",
+    EXIT_USAGE: "usage_error",
+    EXIT_REFUSED: "refused",
+    EXIT_ABORTED: "aborted",
+    EXIT_SIGINT: "interrupted",
+    EXIT_SIGTERM: "terminated",
+}
 
 
 class FlightError(RuntimeError):
-    """A user-facing, one-line failure of the flight (bad option value, vehicle problem)."""
+    """A user-facing, one-line usage failure (bad option value, bad file): exit 2."""
 
 
+class FlightFailedError(RuntimeError):
+    """The vehicle or the link failed during the flight: exit 1."""
+
+
+class EnvelopeAbortError(RuntimeError):
+    """The state left the abort envelope: LAND, exit 4."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM during a flight (``signum`` says which)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """How a flight ended: ``status`` (:data:`STATUS`), one-line ``cause``, process ``exit_code``."""
+
+    status: str
+    cause: str
+    exit_code: int
+
+    @classmethod
+    def of(cls, exit_code: int, cause: str) -> Outcome:
+        return cls(STATUS[exit_code], cause, exit_code)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"status": self.status, "cause": self.cause, "exit_code": self.exit_code}
+
+
+# ---------------------------------------------------------------------------- signals
+class _SignalState:
+    """Process-wide: whether a stop is in progress (a second signal then only says so)."""
+
+    stopping = False
+    ignored = 0
+
+
+@contextlib.contextmanager
+def interrupts_as_exceptions() -> Iterator[None]:
+    """SIGINT and SIGTERM raise :class:`Interrupted` (SIGTERM as systemd, docker and ``timeout``
+    send it, handled like Ctrl-C) until :func:`stopping` — after that a further signal is counted
+    and logged, never raised, so nothing can interrupt the landing command or the log being
+    written.  Only in the main thread (signals are delivered there); elsewhere a no-op."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, _frame: Any) -> None:
+        if _SignalState.stopping:
+            _SignalState.ignored += 1
+            log.warning("%s received while stopping: finishing the stop first", signal.Signals(signum).name)
+            return
+        _SignalState.stopping = True
+        raise Interrupted(signum)
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    was_stopping = _SignalState.stopping
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        _SignalState.stopping = was_stopping
+
+
+def stopping() -> None:
+    """From now on signals do not interrupt (the flight is stopping and writing its log)."""
+    _SignalState.stopping = True
+
+
+# ---------------------------------------------------------------------------- configuration
 def prepare_log_dir(path: str | Path) -> Path:
     """Create the log directory ``path`` (and parents) and check it is writable; :class:`FlightError`
     with one line otherwise (``--log`` naming a file, a read-only place, ...)."""
@@ -82,32 +185,44 @@ def prepare_log_dir(path: str | Path) -> Path:
 class FlyConfig:
     """Options of one MAVLink flight (the ``quadlink fly`` flags).
 
-    ctrl controller name; traj reference name; duration [s] (None → the reference's own duration);
-    rate control rate [Hz]; udp port to listen on, host address to bind; output "actuator" or
-    "attitude"; vehicle nominal-model TOML (None → Table 4.1); preset "digital" | "thesis";
-    signing_key text (see :func:`quadlink.link.signing_key_bytes`); log_dir for the flight log;
-    lockstep True (force) or None (detect); timeout [s] for the first heartbeat; lost_timeout [s] of
-    wall time without fresh telemetry; autopilot "sim" | "px4" | "ardupilot" (mode numbers,
-    :data:`quadlink.link.AUTOPILOTS`); land at the end; allow_unstable: fly even when the preset
-    violates the discrete-time condition at this rate; quiet: no status output.
+    ctrl controller name; traj reference name; duration [s] (None → the reference's own);
+    rate control rate [Hz]; connect connection string (``udpin:…``, ``udpout:…``, ``tcp:…``,
+    ``tcpin:…``, ``/dev/X:BAUD``); udp/host the short form ``udpin:HOST:UDP`` (host default 0.0.0.0);
+    neither → :data:`quadlink.link.DEFAULT_URL`; output "actuator" | "attitude"; vehicle nominal-model
+    TOML (None → Table 4.1); preset "digital" | "thesis"; params controller-parameter TOML (overrides
+    the preset); signing_key text (:func:`quadlink.link.signing_key_bytes`); log_dir; lockstep True
+    (force) or None (detect, sim only); timeout [s] for the first heartbeat; lost_timeout [s] of wall
+    time without fresh telemetry; health_timeout [s] for a valid estimate; sysid of the vehicle
+    (None → the first autopilot heartbeat); autopilot profile name; anchor "start" | "origin" (None →
+    the profile's default); max_pos_error [m], max_tilt [deg], max_alt [m above the anchor] (None →
+    default, 0 → off), geofence (x_min, x_max, y_min, y_max, z_min, z_max) [m, anchor frame]; land
+    at the end; allow_unstable; quiet: no status output.
     """
 
     ctrl: str = "asmc"
     traj: str = "thesis"
     duration: float | None = None
     rate: float = 250.0
-    udp: int = 14550
+    connect: str | None = None
+    udp: int | None = None
     host: str = "0.0.0.0"
     output: str = "actuator"
     vehicle: str | None = None
     preset: str = "digital"
+    params: str | None = None
     signing_key: str | None = None
     log_dir: str | None = None
     lockstep: bool | None = None
     timeout: float = 10.0
     lost_timeout: float = 0.5
+    health_timeout: float = 10.0
     sysid: int | None = None
     autopilot: str = "sim"
+    anchor: str | None = None
+    max_pos_error: float | None = None
+    max_tilt: float | None = None
+    max_alt: float | None = None
+    geofence: tuple[float, ...] | None = None
     land: bool = True
     allow_unstable: bool = False
     quiet: bool = False
@@ -130,11 +245,24 @@ class FlyConfig:
         kw.update(overrides)
         return cls(**kw)
 
+    def endpoint(self) -> link.Endpoint:
+        """The link to open (FlightError for a bad or conflicting choice)."""
+        try:
+            if self.connect is not None:
+                if self.udp is not None:
+                    raise FlightError("give either --connect or --udp, not both")
+                return link.parse_endpoint(self.connect)
+            if self.udp is not None:
+                return link.Endpoint("udpin", self.host, int(self.udp))
+            return link.parse_endpoint(link.DEFAULT_URL)
+        except link.EndpointError as exc:
+            raise FlightError(f"--connect: {exc}") from None
+
 
 @dataclass
 class FlyResult:
     """Outcome: exit code, one-line message, the flight record (may be partial), metrics table text,
-    wall time [s], control cycles, garbage datagrams dropped, files written."""
+    wall time [s], control cycles, rejected frames, files written, lockstep, the outcome."""
 
     exit_code: int
     message: str
@@ -145,23 +273,50 @@ class FlyResult:
     bad_datagrams: int = 0
     files: list[Path] = field(default_factory=list)
     lockstep: bool = False
+    outcome: Outcome | None = None
 
 
-def _check_config(cfg: FlyConfig) -> None:
+def _check_config(cfg: FlyConfig, profile: AutopilotProfile) -> None:
     if not (math.isfinite(cfg.rate) and 10.0 <= cfg.rate <= 1000.0):
         raise FlightError(f"--rate must be in 10..1000 Hz, got {cfg.rate:g}")
     if cfg.duration is not None and not (math.isfinite(cfg.duration) and cfg.duration > 0):
         raise FlightError(f"--duration must be > 0 s, got {cfg.duration:g}")
     if cfg.output not in ("actuator", "attitude"):
         raise FlightError(f"--output must be actuator or attitude, got {cfg.output!r}")
-    if not (math.isfinite(cfg.timeout) and cfg.timeout > 0):
-        raise FlightError(f"--timeout must be > 0 s, got {cfg.timeout:g}")
-    if not 0 < cfg.udp < 65536:
-        raise FlightError(f"--udp port must be in 1..65535, got {cfg.udp}")
-    if cfg.autopilot not in link.AUTOPILOTS:
-        raise FlightError(f"--autopilot must be one of {', '.join(link.AUTOPILOTS)}, got {cfg.autopilot!r}")
-    if cfg.autopilot != "sim" and cfg.output != "attitude":
-        raise FlightError(f"--autopilot {cfg.autopilot} accepts --output attitude only (docs/porting.md)")
+    for name in ("timeout", "lost_timeout", "health_timeout"):
+        v = getattr(cfg, name)
+        if not (math.isfinite(v) and v > 0):
+            raise FlightError(f"--{name.replace('_', '-')} must be > 0 s, got {v:g}")
+    if cfg.output not in profile.outputs:
+        raise FlightError(f"--autopilot {cfg.autopilot} accepts --output {' or '.join(profile.outputs)} only")
+    if cfg.lockstep and profile.name != "sim":
+        raise FlightError(f"--lockstep is for sim-vehicle only, not --autopilot {cfg.autopilot}")
+    if cfg.anchor not in (None, *link.anchor.ANCHORS):
+        raise FlightError(f"--anchor must be start or origin, got {cfg.anchor!r}")
+    cfg.endpoint()
+
+
+def make_envelope(cfg: FlyConfig, reference: Any, duration: float) -> link.Envelope:
+    """The abort envelope of ``cfg`` (defaults: :data:`DEFAULT_MAX_POS_ERROR`,
+    :data:`DEFAULT_MAX_TILT_DEG`, the trajectory's top + :data:`ALT_MARGIN_M`; 0 = off)."""
+
+    def pick(v: float | None, default: float | None) -> float | None:
+        if v is None:
+            return default
+        return None if v == 0 else v
+
+    tilt = pick(cfg.max_tilt, DEFAULT_MAX_TILT_DEG)
+    top = max(float(reference.sample(t).pos[2]) for t in np.linspace(0.0, duration, 401))
+    fence = cfg.geofence
+    try:
+        return link.Envelope(
+            max_pos_error=pick(cfg.max_pos_error, DEFAULT_MAX_POS_ERROR),
+            max_tilt=None if tilt is None else math.radians(tilt),
+            max_alt=pick(cfg.max_alt, top + ALT_MARGIN_M),
+            fence=None if fence is None else (fence[0], fence[1], fence[2], fence[3], fence[4], fence[5]),
+        )
+    except (ValueError, IndexError) as exc:
+        raise FlightError(f"abort envelope: {_one_line(exc)}") from None
 
 
 def load_model(path: str | None) -> NominalModel:
@@ -176,13 +331,31 @@ def load_model(path: str | None) -> NominalModel:
         raise FlightError(f"vehicle file {path}: {exc}") from None
 
 
-def build_controller(ctrl: str, model: NominalModel, preset: str) -> Any:
+def load_controller_params(path: str) -> Any:
+    """``--params FILE``: the controller-parameter file (``quadlink.control.params.load_params``)."""
+    from quadlink.control import params as control_params
+
+    loader = getattr(control_params, "load_params", None)
+    if loader is None:
+        raise FlightError("--params needs quadlink.control.params.load_params, not in this version")
+    try:
+        return loader(path)
+    except (ValueError, OSError) as exc:
+        raise FlightError(f"--params {path}: {_one_line(exc)}") from None
+
+
+def build_controller(ctrl: str, model: NominalModel, preset: str, params_file: str | None = None) -> Any:
     """``quadlink.control.make_controller`` with its errors turned into :class:`FlightError`."""
     from quadlink.control import make_controller
 
+    choice: Any = preset if params_file is None else load_controller_params(params_file)
     try:
+        if "params" in inspect.signature(make_controller).parameters:
+            return make_controller(ctrl, model, params=choice)
+        if params_file is not None:
+            raise FlightError("--params is not supported by this version's controllers")
         return make_controller(ctrl, model, preset=preset)
-    except (ValueError, KeyError, FileNotFoundError, OSError) as exc:
+    except (ValueError, KeyError, FileNotFoundError, OSError, TypeError) as exc:
         raise FlightError(f"controller {ctrl!r}: {_one_line(exc)}") from None
 
 
@@ -213,22 +386,31 @@ def discrete_loop_gains(ctrl: str, preset: str, rate: float) -> list[float] | No
     return None
 
 
-def _check_discrete_stability(cfg: FlyConfig) -> None:
-    gains = discrete_loop_gains(cfg.ctrl, cfg.preset, cfg.rate)
-    if gains is None or cfg.allow_unstable:
-        return
-    # With --output attitude the φ/θ/ψ laws do not run here (the vehicle's inner loop does).
-    channels = range(3) if cfg.output == "attitude" else range(6)
+def stability_problem(ctrl: str, preset: str, rate: float, output: str) -> str | None:
+    """Why ``ctrl`` with ``preset`` is unstable at ``rate`` [Hz] (the worst channel), or None.
+    With ``output`` attitude the φ/θ/ψ laws run on the vehicle and are not checked."""
+    gains = discrete_loop_gains(ctrl, preset, rate)
+    if gains is None:
+        return None
+    channels = range(3) if output == "attitude" else range(6)
     worst = max(channels, key=lambda i: gains[i])
-    if gains[worst] >= 2.0:
-        from quadlink.control.params import CHANNELS
+    if gains[worst] < 2.0:
+        return None
+    from quadlink.control.params import CHANNELS
 
+    return (
+        f"preset {preset!r} with {ctrl} is unstable at {rate:g} Hz: T·(μ + k/ε) = {gains[worst]:.3g} "
+        f"on channel {CHANNELS[worst]} (must be < 2, docs/thesis.md)"
+    )
+
+
+def _check_discrete_stability(cfg: FlyConfig) -> None:
+    if cfg.allow_unstable or cfg.params is not None:
+        return
+    problem = stability_problem(cfg.ctrl, cfg.preset, cfg.rate, cfg.output)
+    if problem is not None:
         advice = "a higher --rate" if cfg.preset == "digital" else "--preset digital"
-        raise FlightError(
-            f"preset {cfg.preset!r} with {cfg.ctrl} is unstable at {cfg.rate:g} Hz: T·(μ + k/ε) = "
-            f"{gains[worst]:.3g} on channel {CHANNELS[worst]} (must be < 2, docs/thesis.md); "
-            f"use {advice}, or --allow-unstable to fly it anyway"
-        )
+        raise FlightError(f"{problem}; use {advice}, or --allow-unstable to fly it anyway")
 
 
 def _one_line(exc: BaseException) -> str:
@@ -237,8 +419,8 @@ def _one_line(exc: BaseException) -> str:
 
 
 class StatusLine:
-    """The live status (vehicle time, position error norm, mode): rewritten in place on a tty,
-    one line every ``every`` seconds of vehicle time otherwise, nothing when quiet."""
+    """The live status (vehicle time, position error norm, mode), rewritten in place — on a TTY
+    only; elsewhere a log line every ``every`` seconds of vehicle time (logging at INFO)."""
 
     def __init__(self, out: TextIO, quiet: bool, every: float = 5.0, wall_period: float = 0.1) -> None:
         self.out = out
@@ -258,13 +440,12 @@ class StatusLine:
             if now < self._next_wall:
                 return
             self._next_wall = now + self.wall_period
-            self.out.write(f"\r  t = {t:7.2f} s   |e_pos| = {err:7.3f} m   mode {mode:<9}")
+            self.out.write(f"\r  t = {t:7.2f} s   |e_pos| = {err:7.3f} m   mode {mode:<12}")
             self.out.flush()
             self._shown = True
         elif t >= self._next_t:
             self._next_t = t + self.every
-            self.out.write(f"  t = {t:7.2f} s   |e_pos| = {err:7.3f} m   mode {mode}\n")
-            self.out.flush()
+            log.info("t = %7.2f s   |e_pos| = %7.3f m   mode %s", t, err, mode)
 
     def done(self) -> None:
         if self._shown:
@@ -272,55 +453,56 @@ class StatusLine:
             self.out.flush()
             self._shown = False
 
-    def say(self, text: str) -> None:
-        if not self.quiet:
-            self.done()
-            self.out.write(text + "\n")
-            self.out.flush()
-
-
-def _detect_lockstep(session: link.MavlinkSession, window: float = 0.3) -> bool:
-    """Lockstep if the vehicle says so (SIM_LOCKSTEP), else if its telemetry clock stands still."""
-    try:
-        return session.param_read("SIM_LOCKSTEP", timeout=0.2, retries=1) >= 0.5
-    except link.CommandFailedError:
-        pass
-    stamps: list[int] = []
-    end = time.monotonic() + window
-    while (left := end - time.monotonic()) > 0:
-        for m in session.receive(left):
-            if m.get_type() in ("ATTITUDE", "LOCAL_POSITION_NED"):
-                stamps.append(int(m.time_boot_ms))
-    return len(stamps) < 2 or max(stamps) == min(stamps)
-
-
-def _read_scales(session: link.MavlinkSession) -> link.ActuatorScales:
-    vals = [session.param_read(f"SIM_U{i}_MAX") for i in range(1, 5)]
-    return link.ActuatorScales(*vals)
-
 
 def _position_error(state: np.ndarray, ref: Any) -> float:
-    pos = np.array([state[0], state[2], state[4]])
-    return float(np.linalg.norm(pos - np.asarray(ref.pos, dtype=float)))
+    p = ref.pos
+    return math.sqrt((state[0] - p[0]) ** 2 + (state[2] - p[1]) ** 2 + (state[4] - p[2]) ** 2)
 
 
 class Flight:
-    """One MAVLink flight: owns the session and the port; :meth:`run` returns a :class:`FlyResult`."""
+    """One MAVLink flight: owns the connection and the port; :meth:`run` returns a :class:`FlyResult`."""
 
     def __init__(self, cfg: FlyConfig, out: TextIO | None = None) -> None:
         self.cfg = cfg
         self.out = out if out is not None else sys.stdout
         self.status = StatusLine(self.out, cfg.quiet)
-        self.session: link.MavlinkSession | None = None
+        # An unknown --autopilot is reported by run(); the sim profile stands in until then.
+        self.profile: AutopilotProfile = get_profile(
+            cfg.autopilot if cfg.autopilot in PROFILE_NAMES else "sim"
+        )
+        self.conn: link.MavlinkConnection | None = None
+        self.services: link.Services | None = None
+        self.monitor: VehicleMonitor | None = None
         self.port: link.MavlinkPort | None = None
+        self.ctx: Context | None = None
+        self.prep = Preparation()
         self.record: Any = None
-        self.lockstep = False
-        self.land_speed = DEFAULT_LAND_SPEED
-        self.modes = link.AUTOPILOTS.get(cfg.autopilot, link.AUTOPILOTS["sim"])
         self.model: NominalModel | None = None
-        self.other_systems: set[int] = set()
-        #: Set once the flight starts commanding the vehicle (a stop then switches it to LAND).
+        self.envelope: link.Envelope | None = None
+        self.measured_rate: float | None = None
+        #: Set once the flight starts commanding the vehicle (a stop then lands or disarms it).
         self.commanding = False
+
+    # ------------------------------------------------------------------ helpers
+    def say(self, text: str) -> None:
+        self.status.done()
+        if self.cfg.quiet:
+            log.debug("%s", text)
+        elif text.startswith("warning: "):
+            log.warning("%s", text[len("warning: ") :])
+        else:
+            log.info("%s", text)
+
+    def _tick(self) -> None:
+        """Real time: keep the setpoint stream alive while waiting (idle on the ground, the hold
+        setpoint once flying); lockstep needs none (the vehicle waits)."""
+        port, conn = self.port, self.conn
+        assert port is not None and conn is not None
+        if self.monitor is not None and self.monitor.phase in (FLYING, LANDING):
+            port.actuate_hold()
+        else:
+            port.actuate_idle()
+        conn.receive(1.0 / self.cfg.rate)
 
     # ------------------------------------------------------------------ phases
     def _connect(self) -> None:
@@ -331,226 +513,346 @@ class Flight:
                 key = link.signing_key_bytes(cfg.signing_key)
             except ValueError as exc:
                 raise FlightError(f"--signing-key: {exc}") from None
+        endpoint = cfg.endpoint()
+        if endpoint.all_interfaces and key is None:
+            log.warning(
+                "LISTENING ON ALL INTERFACES (%s) WITHOUT SIGNING: anyone on the network can reach this "
+                "link; use --connect udpin:127.0.0.1:PORT or --signing-key",
+                endpoint.url,
+            )
         tlog = Path(cfg.log_dir) / "flight.tlog" if cfg.log_dir else None
         try:
-            self.session = link.MavlinkSession(cfg.udp, cfg.host, sysid=cfg.sysid, signing_key=key, tlog=tlog)
+            self.conn = link.MavlinkConnection(
+                endpoint, sysid=cfg.sysid, signing_key=key, tlog=tlog, connect_timeout=cfg.timeout
+            )
         except OSError as exc:  # the .tlog could not be opened
             raise FlightError(f"cannot write {tlog}: {exc.strerror or _one_line(exc)}") from None
-        self.status.say(f"listening on udp {cfg.host}:{cfg.udp}, waiting for a vehicle heartbeat ...")
-        info = self.session.wait_heartbeat(cfg.timeout)
-        self.status.say(
-            f"vehicle sysid {info.sysid} (MAV_TYPE {info.mav_type}, MAV_AUTOPILOT {info.autopilot})"
-        )
-
-    def _prepare(self, model: NominalModel) -> None:
-        cfg, s = self.cfg, self.session
-        assert s is not None
-        self._check_landed()  # before anything is set on the vehicle
-        scales = _read_scales(s) if cfg.output == "actuator" else None
-        self.lockstep = True if cfg.lockstep else _detect_lockstep(s)
-        if self.lockstep:
-            dt = 1.0 / cfg.rate
-            got = s.param_set("SIM_LOCKSTEP_DT", dt)
-            if abs(got - dt) > 1e-6:
-                raise FlightError(f"vehicle kept SIM_LOCKSTEP_DT = {got:g} s, wanted {dt:g} s")
-            # In lockstep no simulated time passes while this host is busy, so a wall-clock stall is
-            # not a link loss: widen both watchdogs (ours first, the vehicle's offboard-loss one after).
-            lost_timeout = max(cfg.lost_timeout, LOCKSTEP_LOST_TIMEOUT)
-            try:
-                s.param_set("COM_OF_LOSS_T", lost_timeout + LOCKSTEP_FAILSAFE_MARGIN)
-            except link.CommandFailedError as exc:
-                self.status.say(f"warning: {exc} (keeping the vehicle's offboard-loss timeout)")
-        else:
-            lost_timeout = cfg.lost_timeout
+        conn = self.conn
+        self.services = link.Services(conn)
+        profile = self.profile
+        self.monitor = VehicleMonitor(profile.is_offboard, profile.is_land, profile.mode_name)
+        self.monitor.attach(conn)
+        self.say(f"{endpoint.url}: waiting for a vehicle heartbeat ...")
         try:
-            self.land_speed = s.param_read("SIM_LAND_SPEED", timeout=0.2, retries=2)
-        except link.CommandFailedError:
-            self.land_speed = DEFAULT_LAND_SPEED
-        for msg_id in (link.mavlink.MAVLINK_MSG_ID_ATTITUDE, link.mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
-            try:
-                s.set_message_interval(msg_id, cfg.rate)
-            except link.CommandFailedError as exc:
-                self.status.say(f"warning: {exc} (flying with the vehicle's default rates)")
-        self.port = link.MavlinkPort(
-            s, cfg.output, model, scales=scales, lockstep=self.lockstep, lost_timeout=lost_timeout
-        )
-        self.status.say(
-            f"{'lockstep' if self.lockstep else 'real-time'} vehicle; control at {cfg.rate:g} Hz, "
-            f"output {cfg.output}"
+            info = conn.wait_heartbeat(cfg.timeout)
+        except link.NoHeartbeatError as exc:
+            raise GateRefusedError(str(exc)) from None
+        self.say(f"vehicle sysid {info.sysid} (MAV_TYPE {info.mav_type}, MAV_AUTOPILOT {info.autopilot})")
+        model = self.model
+        assert model is not None
+        self.ctx = Context(
+            self.services,
+            self.monitor,
+            cfg.output,
+            cfg.rate,
+            lockstep=cfg.lockstep,
+            lost_timeout=cfg.lost_timeout,
+            hover_fraction=model.hover_thrust / model.max_thrust,
+            say=self.say,
         )
 
     def _check_landed(self) -> None:
-        """Refuse an airborne vehicle: the reference starts on the ground at the origin, so flying it
-        from the air would command a descent to z = 0 (MAV_LANDED_STATE via EXTENDED_SYS_STATE; a
-        vehicle that does not report one must at least be disarmed)."""
-        s = self.session
-        assert s is not None
-        state = s.landed_state()
-        if state == link.mavlink.MAV_LANDED_STATE_ON_GROUND:
+        """Refuse an airborne vehicle: the reference starts on the ground, so flying it from the air
+        would command a descent (MAV_LANDED_STATE via EXTENDED_SYS_STATE; a vehicle that does not
+        report one must at least be disarmed)."""
+        s, m = self.services, self.monitor
+        assert s is not None and m is not None
+        m.landed_state = None
+        s.request_message(mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, timeout=0.5)
+        if m.heartbeat is None:
+            s.conn.receive(0.2)
+        state = m.landed_state
+        if state == mavlink.MAV_LANDED_STATE_ON_GROUND:
             return
-        if state is None and not s.armed:
+        if state is None and not m.armed:
             return
         said = "no landed state, armed" if state is None else link.enum_name("MAV_LANDED_STATE", state)
-        raise FlightError(
+        raise GateRefusedError(
             f"vehicle is not on the ground ({said}); the trajectory starts from the ground — land it first"
         )
 
-    def _idle_ticks(self, seconds: float) -> None:
-        """Stream idle setpoints for ``seconds`` of vehicle time (one per fresh observation)."""
-        port = self.port
+    def _prepare(self) -> None:
+        ctx, monitor, model = self.ctx, self.monitor, self.model
+        assert ctx is not None and monitor is not None and model is not None
+        profile = self.profile
+        try:
+            self.prep = prep = profile.prepare(ctx)
+            profile.check_params(ctx, prep)
+        except GateRefusedError:
+            raise
+        except link.LinkError as exc:  # a parameter never answered, a bad actuator scale
+            if isinstance(exc, link.VehicleLostError):
+                raise
+            raise GateRefusedError(str(exc)) from None
+        for name, value in prep.params.items():
+            monitor.watch_param(name, value)
+        self.port = link.MavlinkPort(
+            ctx.services.conn,
+            self.cfg.output,
+            model,
+            scales=prep.scales,
+            lockstep=prep.lockstep,
+            lost_timeout=prep.lost_timeout,
+            on_reboot=monitor.note_reboot,
+        )
+        self.say(
+            f"{'lockstep' if prep.lockstep else 'real-time'} vehicle ({profile.name}); control at "
+            f"{self.cfg.rate:g} Hz, output {self.cfg.output}"
+        )
+
+    def _health_gate(self) -> None:
+        ctx = self.ctx
+        assert ctx is not None
+        since = time.monotonic()
+        deadline = since + self.cfg.health_timeout
+        problem: str | None = "no health information"
+        while True:
+            self.profile.refresh_health(ctx)
+            problem = self.profile.health_problem(ctx)
+            if problem is None:
+                return
+            if time.monotonic() >= deadline:
+                break
+            ctx.services.conn.receive(0.2)
+        texts = [
+            t for t in ctx.monitor.recent_texts(since - 5.0) if t.lower().startswith(("prearm", "preflight"))
+        ]
+        said = f"; vehicle says {texts[-1]!r}" if texts else ""
+        raise GateRefusedError(
+            f"no valid attitude and local-position estimate after {self.cfg.health_timeout:g} s: "
+            f"{problem}{said}"
+        )
+
+    def _prestream(self) -> None:
+        """Idle setpoints for PRESTREAM_S of vehicle time (one per fresh observation); measures the
+        telemetry rate and applies the rate gate.  Ends with a setpoint whose answer (in lockstep the
+        next step) is the flight's first observation."""
+        port, cfg = self.port, self.cfg
         assert port is not None
+        self.commanding = True
         port.actuate_idle()
         t0 = port.observe().t
-        while port.observe().t - t0 < seconds:
+        n, t = 1, t0
+        while t - t0 < PRESTREAM_S:
             port.actuate_idle()
-
-    def _tick(self) -> None:
-        """Keep the setpoint stream alive while waiting for an acknowledgement (real time only)."""
-        assert self.port is not None and self.session is not None
-        self.port.actuate_idle()
-        self.session.receive(1.0 / self.cfg.rate)
+            t = port.observe().t
+            n += 1
+        port.actuate_idle()
+        self.measured_rate = rate = (n - 1) / (t - t0) if t > t0 else 0.0
+        if rate >= RATE_GATE * cfg.rate:
+            return
+        problem = stability_problem(cfg.ctrl, cfg.preset, rate, cfg.output) if rate > 0 else "no telemetry"
+        bounded = discrete_loop_gains(cfg.ctrl, cfg.preset, max(rate, 1.0)) is not None
+        if rate > 0 and bounded and problem is None:
+            self.say(
+                f"warning: telemetry arrives at {rate:.1f} Hz, below {RATE_GATE:g} × --rate {cfg.rate:g} Hz; "
+                f"{cfg.ctrl} with preset {cfg.preset!r} is stable at that rate, flying at {rate:.1f} Hz"
+            )
+            return
+        why = problem if problem is not None else f"{cfg.ctrl} has no a-priori stability bound to re-check"
+        raise GateRefusedError(
+            f"telemetry arrives at {rate:.1f} Hz, below {RATE_GATE:g} × --rate {cfg.rate:g} Hz, and {why}"
+        )
 
     def _start_offboard(self) -> None:
-        s = self.session
-        assert s is not None
-        self.commanding = True
-        self._idle_ticks(PRESTREAM_S)
-        tick = None if self.lockstep else self._tick
-        modes = self.modes
-        if modes.arm_first:
-            s.arm(True, tick=tick)
-        s.set_mode(*modes.offboard, what=f"{modes.decode(self._mode_value(modes.offboard))} mode", tick=tick)
-        if not modes.arm_first:
-            s.arm(True, tick=tick)
-        self.status.say("offboard, armed")
-
-    def _mode_value(self, mode: tuple[int, int]) -> int:
-        """HEARTBEAT custom_mode value of a (main, sub) pair, for naming it."""
-        return (mode[0] << 16 | mode[1] << 24) if self.modes.px4_packing else mode[0]
+        ctx, port, monitor = self.ctx, self.port, self.monitor
+        assert ctx is not None and port is not None and monitor is not None
+        ctx.tick = None if self.prep.lockstep else self._tick
+        monitor.set_phase(STARTING)
+        self.profile.start(ctx)
+        if monitor.failure is not None:
+            raise FlightFailedError(monitor.failure)
+        anchor = self.cfg.anchor or self.profile.default_anchor
+        if anchor == "start" and port.last_state is not None:
+            port.anchor = link.Anchor.at(port.last_state)
+        monitor.set_phase(FLYING)
+        self.say(f"{self.profile.offboard.name}, armed; anchor {anchor}")
 
     def _fly(self, controller: Any, reference: Any, duration: float) -> None:
-        port = self.port
-        assert port is not None
+        port, monitor, envelope = self.port, self.monitor, self.envelope
+        assert port is not None and monitor is not None and envelope is not None
         self.record = FlightRecord(meta=self._meta(None))
         status = self.status
-        session = self.session
-        modes = self.modes
-
-        seen_offboard = False  # a real autopilot's HEARTBEAT may confirm the switch a little later
 
         def on_step(tau: float, obs: Any, ref: Any, out: Any) -> None:
-            nonlocal seen_offboard
-            mode = modes.decode(session.mode) if session is not None else "?"
-            status.update(tau, _position_error(obs.state, ref), mode)
-            if session is None or session.mode is None:
-                return
-            if modes.is_offboard(session.mode):
-                seen_offboard = True
-            elif seen_offboard:
-                raise link.LinkError(f"vehicle left offboard control (now {mode}) at t = {tau:.2f} s")
+            status.update(tau, _position_error(obs.state, ref), monitor.mode)
+            if monitor.failure is not None:
+                raise FlightFailedError(f"{monitor.failure} at t = {tau:.2f} s")
+            why = envelope.check(obs.state, ref.pos)
+            if why is not None:
+                raise EnvelopeAbortError(f"abort envelope: {why} at t = {tau:.2f} s")
 
         run(controller, reference, port, duration, record=self.record, on_step=on_step)
         status.done()
 
-    def _land(self, interruptible: bool = True) -> None:
-        """Hand over to the vehicle's LAND mode and wait (ticking in lockstep) until it disarms."""
-        s, port = self.session, self.port
-        assert s is not None and port is not None
-        tick = None if self.lockstep else self._tick
-        s.set_mode(*self.modes.land, what="LAND mode", tick=tick)
-        self.status.say("LAND")
+    def _land(self, command: bool = True) -> None:
+        """Hand over to the vehicle's LAND (``command``; else it was commanded already) and watch it
+        to touchdown and disarm.
+
+        In lockstep the companion keeps the clock running with the hold setpoint (level, hover
+        thrust, SET_ATTITUDE_TARGET: the vehicle's own attitude loop would fly it if anyone switched
+        back to offboard); in real time no setpoints are sent (the vehicle's LAND owns the motors).
+        FlightFailedError if the vehicle leaves LAND, crashes, or does not land in time.
+        """
+        ctx, port, monitor = self.ctx, self.port, self.monitor
+        assert ctx is not None and port is not None and monitor is not None
+        monitor.set_phase(LANDING)
+        if command:
+            self.profile.land_now(ctx)
+            self.say(f"{self.profile.land.name}")
         height = max(0.0, float(port.last_state[4])) if port.last_state is not None else 0.0
-        limit = height / max(self.land_speed, 0.05) + LAND_MARGIN_S
-        t0 = port.vehicle_time
-        wall_end = time.monotonic() + limit + 5.0
-        while s.armed:
-            if self.lockstep:
-                port.actuate_idle()
+        limit = height / max(self.prep.land_speed, 0.05) + LAND_MARGIN_S
+        t0, wall0 = port.vehicle_time, time.monotonic()
+        conn = ctx.services.conn
+        while monitor.armed and monitor.failure is None:
+            if self.prep.lockstep:
+                port.actuate_hold()
                 port.observe()
                 if port.vehicle_time - t0 > limit:
                     break
             else:
-                s.receive(0.05)
-                if time.monotonic() > wall_end:
+                conn.receive(0.05)
+                if time.monotonic() - wall0 > limit:
                     break
-        if s.armed:
-            s.arm(False, tick=tick)
-        self.status.say("landed, disarmed")
+        if monitor.failure is not None:
+            raise FlightFailedError(f"during LAND: {monitor.failure}")
+        if monitor.armed:
+            on_ground = monitor.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
+            if not on_ground:
+                raise FlightFailedError(
+                    f"vehicle did not land within {limit:.0f} s ({monitor.landed_text()})"
+                )
+            ctx.services.arm(False, tick=ctx.tick)
+        monitor.set_phase(DONE)
+        self.say("landed, disarmed")
 
     def _hold(self) -> None:
         """``--no-land``: hand over to the vehicle's hold mode (sim-vehicle STANDBY holds position)."""
-        s = self.session
-        assert s is not None
-        tick = None if self.lockstep else self._tick
-        hold = self.modes.hold
-        s.set_mode(*hold, what=f"{self.modes.decode(self._mode_value(hold))} mode", tick=tick)
-        self.status.say(f"{self.modes.decode(self._mode_value(hold))}: vehicle holds its position, armed")
+        ctx, monitor = self.ctx, self.monitor
+        assert ctx is not None and monitor is not None
+        monitor.set_phase(DONE)
+        name = self.profile.hold_now(ctx)
+        self.say(f"{name}: vehicle holds its position, armed")
 
-    def _safe_stop(self, reason: str) -> None:
-        """Best effort: switch the vehicle to LAND (no exception escapes) — only if this flight has
-        been commanding it (a vehicle refused before the setpoint stream is left alone)."""
-        s = self.session
-        if s is None or s.last_heartbeat is None or not self.commanding:
+    def _safe_stop(self, reason: str, wait_landing: bool) -> None:
+        """Best effort, never raises: a vehicle this flight was commanding is disarmed if it is on
+        the ground and armed, else switched to LAND (and, if ``wait_landing``, watched down)."""
+        ctx, monitor = self.ctx, self.monitor
+        if ctx is None or monitor is None or not self.commanding or monitor.heartbeat is None:
             return
+        ctx.tick = None  # no setpoint stream while stopping: LAND owns the motors
         try:
-            s.set_mode(*self.modes.land, what="LAND mode", timeout=0.2, retries=2)
-            self.status.say(f"{reason}: vehicle switched to LAND")
-        except (link.LinkError, OSError):
-            self.status.say(f"{reason}: could not switch the vehicle to LAND")
+            if not monitor.armed:
+                self.say(f"{reason}: vehicle is disarmed")
+                return
+            flying = (
+                self.port is not None and self.port.last_state is not None and self.port.last_state[4] > 0.05
+            )
+            if monitor.phase == STARTING and not flying:
+                ctx.services.arm(False, timeout=0.2, retries=2)
+                self.say(f"{reason}: vehicle disarmed on the ground")
+                return
+            self.profile.land_now(ctx, timeout=0.2, retries=2)
+            self.say(f"{reason}: vehicle switched to {self.profile.land.name}")
+            if wait_landing:
+                monitor.failure = None
+                self._land(command=False)
+        except (link.LinkError, OSError, FlightFailedError) as exc:
+            self.say(f"{reason}: could not bring the vehicle down cleanly ({_one_line(exc)})")
 
     # -------------------------------------------------------------------- run
     def run(self) -> FlyResult:
-        cfg = self.cfg
         wall0 = time.perf_counter()
-        result = FlyResult(EXIT_OK, "flight complete")
+        outcome: Outcome | None = None
+        with interrupts_as_exceptions():
+            try:
+                outcome = self._run()
+            except Interrupted:  # a second signal while watching a landing after an abort
+                stopping()
+                self.say("interrupted while watching the landing")
+                outcome = outcome or Outcome.of(EXIT_SIGINT, "interrupted while stopping")
+            stopping()
+            self.status.done()
+            outcome = outcome or Outcome.of(EXIT_FLIGHT_FAILED, "stopped")
+            result = FlyResult(outcome.exit_code, outcome.cause, outcome=outcome)
+            result.wall_time = time.perf_counter() - wall0
+            result.record = self.record
+            result.lockstep = self.prep.lockstep
+            if self.port is not None:
+                result.cycles = self.port.cycles
+            if self.conn is not None:
+                result.bad_datagrams = self.conn.bad_frames
+                self.conn.close()
+                tlog = self.conn.tlog
+                if tlog is not None and tlog.error is not None:
+                    self.say(f"warning: {tlog.path} is incomplete: {_one_line(tlog.error)}")
+            self._report(result)
+        return result
+
+    def _run(self) -> Outcome:
+        """The sequence; every way out is an :class:`Outcome` (only a signal during the landing watch
+        after an abort escapes, as :class:`Interrupted`)."""
+        cfg = self.cfg
         try:
-            _check_config(cfg)
+            if cfg.autopilot not in PROFILE_NAMES:
+                raise FlightError(
+                    f"--autopilot must be one of {', '.join(PROFILE_NAMES)}, got {cfg.autopilot!r}"
+                )
+            _check_config(cfg, self.profile)
             _check_discrete_stability(cfg)
             model = self.model = load_model(cfg.vehicle)
             reference = build_reference(cfg.traj)
-            controller = build_controller(cfg.ctrl, model, cfg.preset)
+            controller = build_controller(cfg.ctrl, model, cfg.preset, cfg.params)
             duration = float(cfg.duration if cfg.duration is not None else reference.duration)
+            self.envelope = make_envelope(cfg, reference, duration)
             if cfg.log_dir:
                 prepare_log_dir(cfg.log_dir)
             self._connect()
-            self._prepare(model)
+            self._check_landed()
+            self._prepare()
+            self._health_gate()
+            self._prestream()
             self._start_offboard()
             self._fly(controller, reference, duration)
             if cfg.land:
                 self._land()
             else:
                 self._hold()
-        except KeyboardInterrupt:
-            self.status.done()
-            result = FlyResult(EXIT_INTERRUPTED, "interrupted (Ctrl-C)")
-            self._safe_stop("interrupted")
-        except link.VehicleLostError as exc:
-            self.status.done()
-            result = FlyResult(EXIT_FLIGHT_ERROR, str(exc))
-            self._safe_stop("vehicle lost")
-        except (FlightError, link.LinkError) as exc:
-            self.status.done()
-            result = FlyResult(EXIT_USAGE if isinstance(exc, FlightError) else EXIT_FLIGHT_ERROR, str(exc))
-            self._safe_stop("stopped")
-        except OSError as exc:  # e.g. a socket or file error mid-flight: keep what was recorded
-            self.status.done()
-            result = FlyResult(EXIT_FLIGHT_ERROR, f"I/O error: {_one_line(exc)}")
-            self._safe_stop("stopped")
-        finally:
-            result.wall_time = time.perf_counter() - wall0
-            result.record = self.record
-            result.lockstep = self.lockstep
-            if self.port is not None:
-                result.cycles = self.port.cycles
-            if self.session is not None:
-                result.bad_datagrams = self.session.bad_datagrams
-                self.other_systems = set(self.session.other_systems)
-                self.session.close()
-                tlog = self.session.tlog
-                if tlog is not None and tlog.error is not None:
-                    self.status.say(f"warning: {tlog.path} is incomplete: {_one_line(tlog.error)}")
-        self._report(result)
-        return result
+            return Outcome.of(EXIT_OK, "flight complete")
+        except Interrupted as exc:
+            stopping()
+            code = EXIT_SIGTERM if exc.signum == signal.SIGTERM else EXIT_SIGINT
+            outcome = Outcome.of(code, f"interrupted ({signal.Signals(exc.signum).name})")
+            self._safe_stop("interrupted", wait_landing=False)
+        except KeyboardInterrupt:  # not from our handler (e.g. flying outside the main thread)
+            stopping()
+            outcome = Outcome.of(EXIT_SIGINT, "interrupted (Ctrl-C)")
+            self._safe_stop("interrupted", wait_landing=False)
+        except GateRefusedError as exc:
+            stopping()
+            outcome = Outcome.of(EXIT_REFUSED, f"refused: {exc}")
+            self._safe_stop("refused", wait_landing=False)
+        except EnvelopeAbortError as exc:
+            outcome = Outcome.of(EXIT_ABORTED, str(exc))
+            self.say(outcome.cause)
+            self._safe_stop("aborted", wait_landing=True)
+        except FlightFailedError as exc:
+            outcome = Outcome.of(EXIT_FLIGHT_FAILED, f"flight failed: {exc}")
+            self.say(outcome.cause)
+            self._safe_stop("failed", wait_landing=True)
+        except FlightError as exc:
+            stopping()
+            outcome = Outcome.of(EXIT_USAGE, str(exc))
+            self._safe_stop("stopped", wait_landing=False)
+        except link.LinkError as exc:  # vehicle lost, connection closed, command never answered
+            stopping()
+            outcome = Outcome.of(EXIT_FLIGHT_FAILED, str(exc))
+            self._safe_stop("stopped", wait_landing=False)
+        except OSError as exc:  # a socket or file error mid-flight: keep what was recorded
+            stopping()
+            outcome = Outcome.of(EXIT_FLIGHT_FAILED, f"I/O error: {_one_line(exc)}")
+            self._safe_stop("stopped", wait_landing=False)
+        return outcome
 
     def _report(self, result: FlyResult) -> None:
         from quadlink.flightlog import write_flight_log
@@ -563,18 +865,18 @@ class Flight:
         except OSError as exc:
             # Never lose a flight to a full disk or a vanished directory: write it somewhere else.
             fallback = Path(tempfile.mkdtemp(prefix="quadlink-flight-"))
-            self.status.say(
+            self.say(
                 f"warning: could not write the flight log to {self.cfg.log_dir}: {_one_line(exc)}; "
                 f"writing it to {fallback}"
             )
             try:
                 table, files = write_flight_log(rec, fallback)
             except (OSError, ValueError) as exc2:
-                self.status.say(f"warning: could not write the flight log: {_one_line(exc2)}")
+                self.say(f"warning: could not write the flight log: {_one_line(exc2)}")
                 return
             result.message += f" (log written to {fallback})"
         except ValueError as exc:
-            self.status.say(f"warning: could not write the flight log: {_one_line(exc)}")
+            self.say(f"warning: could not write the flight log: {_one_line(exc)}")
             return
         result.table = table
         result.files = files
@@ -585,10 +887,10 @@ class Flight:
             self.out.write(
                 f"{result.cycles} control cycles in {result.wall_time:.1f} s wall "
                 f"({result.cycles / max(result.wall_time, 1e-9):.0f} cycles/s); "
-                f"{result.bad_datagrams} bad datagrams dropped\n"
+                f"{result.bad_datagrams} bad frames dropped; outcome {STATUS[result.exit_code]}\n"
             )
-            if self.other_systems:
-                self.out.write(f"note: ignored messages of other systems {sorted(self.other_systems)}\n")
+            if self.conn is not None and self.conn.other_systems:
+                self.out.write(f"note: ignored messages of other systems {sorted(self.conn.other_systems)}\n")
             self.out.flush()
 
     def _meta(self, result: FlyResult | None) -> dict[str, Any]:
@@ -597,18 +899,49 @@ class Flight:
             "ctrl": cfg.ctrl,
             "traj": cfg.traj,
             "preset": cfg.preset,
+            "params_file": cfg.params,
             "output": cfg.output,
             "rate_hz": cfg.rate,
-            "lockstep": self.lockstep,
+            "lockstep": self.prep.lockstep,
             "autopilot": cfg.autopilot,
             "vehicle_file": cfg.vehicle,
             "link": "mavlink",
+            "connect": self.conn.describe() if self.conn is not None else None,
         }
         if self.model is not None:
             meta["hover_thrust"] = self.model.hover_thrust
+        if self.port is not None:
+            meta["anchor"] = self.port.anchor.as_dict()
+        if self.measured_rate is not None:
+            meta["telemetry_rate_hz"] = self.measured_rate
         if result is not None:
             meta.update(exit_code=result.exit_code, message=result.message, cycles=result.cycles)
+            if result.outcome is not None:
+                meta["outcome"] = result.outcome.as_dict()
+            meta["link_stats"] = self._link_stats()
         return meta
+
+    def _link_stats(self) -> dict[str, Any]:
+        stats: dict[str, Any] = {}
+        if self.conn is not None:
+            stats.update(self.conn.codec.counters.as_dict())
+            stats.update(
+                impostor_frames=self.conn.stats.impostor_frames,
+                other_systems=sorted(self.conn.other_systems),
+            )
+        if self.port is not None:
+            stats.update(
+                resends=self.port.resends,
+                nan_samples=self.port.nan_samples,
+                dropped_stamps=self.port.dropped_stamps,
+                clock_jumps=self.port.clock_jumps,
+            )
+        if self.monitor is not None:
+            stats.update(
+                param_changes=[list(c) for c in self.monitor.param_changes], reboots=self.monitor.reboots
+            )
+        stats["signals_ignored_while_stopping"] = _SignalState.ignored
+        return stats
 
 
 def fly(cfg: FlyConfig, out: TextIO | None = None) -> FlyResult:
