@@ -7,7 +7,10 @@ Files in DIR:
 * ``flight.tlog``  every MAVLink message in and out (written live by the session; read it with
   ``mavlogdump.py flight.tlog``);
 * ``metrics.txt``  the metric table (:mod:`quadlink.metrics`), also printed at the end of a flight;
-  ``metrics.json`` the same numbers, machine-readable;
+  ``metrics.json`` the same numbers, machine-readable, with the flight's ``"outcome"``
+  (``{"status": "complete" | "failed" | "refused" | "aborted" | "interrupted" | "terminated",
+  "cause": ..., "exit_code": ...}``): anything but "complete" is not data (a crash, a forced
+  disarm, an abort); the same dict is in the npz meta;
 * ``tracking.png``, ``path3d.png``, ``inputs.png``, ``gains.png`` (:mod:`quadlink.plots`) when
   matplotlib is installed.
 """
@@ -49,7 +52,8 @@ def write_flight_log(
     if (d / "flight.tlog").exists():
         files.append(d / "flight.tlog")
     (d / "metrics.txt").write_text(table + "\n")
-    (d / "metrics.json").write_text(json.dumps({"meta": rec.meta, "metrics": numbers}, indent=2, default=str))
+    doc = {"outcome": rec.meta.get("outcome"), "meta": rec.meta, "metrics": numbers}
+    (d / "metrics.json").write_text(json.dumps(doc, indent=2, default=str))
     files += [d / "metrics.txt", d / "metrics.json"]
     if plots.matplotlib_available():
         files += plots.plot_flight(rec, d)

@@ -8,6 +8,7 @@ Lockstep unless stated, physics step 1e-4 s (the vehicle's default), control at 
 from __future__ import annotations
 
 import io
+import json
 import os
 import signal
 import subprocess
@@ -55,8 +56,7 @@ def mavlink_flight(
         flood.start()
     try:
         cfg = FlyConfig(
-            udp=port,
-            host="127.0.0.1",
+            connect=f"udpin:127.0.0.1:{port}",
             log_dir=str(log_dir),
             timeout=60.0,
             quiet=True,
@@ -73,6 +73,7 @@ def mavlink_flight(
             flood.join(5)
         stop_vehicle(proc)
     assert result.exit_code == 0, result.message
+    assert result.outcome is not None and result.outcome.status == "complete"
     return result
 
 
@@ -275,7 +276,7 @@ def test_no_vehicle_is_a_clean_error():
         timeout=60,
         env=env,
     )
-    assert out.returncode == 1
+    assert out.returncode == 3  # a pre-flight gate: no vehicle heartbeat
     assert "no vehicle heartbeat" in out.stderr and "Traceback" not in out.stderr
     assert time.monotonic() - t0 < 30
 
@@ -288,8 +289,7 @@ def test_vehicle_that_stops_answering_ends_cleanly(tmp_path):
             ctrl="asmc",
             traj="hover",
             duration=30.0,
-            udp=port,
-            host="127.0.0.1",
+            connect=f"udpin:127.0.0.1:{port}",
             log_dir=str(tmp_path),
             timeout=60.0,
             quiet=True,
@@ -314,6 +314,8 @@ def test_vehicle_that_stops_answering_ends_cleanly(tmp_path):
     assert res.exit_code == 1 and "vehicle lost" in res.message
     assert 0 < len(res.record) < 30 * 250
     assert (tmp_path / "flight.npz").exists()
+    doc = json.loads((tmp_path / "metrics.json").read_text())
+    assert doc["outcome"] == {"status": "failed", "cause": res.message, "exit_code": 1}
 
 
 def test_demo_end_to_end(tmp_path):
@@ -402,7 +404,7 @@ def test_ctrl_c_lands_and_keeps_the_log(tmp_path):
             fl.kill()
         vehicle_out = stop_vehicle(proc)
     assert fl.returncode == 130, err
-    assert "interrupted: vehicle switched to LAND" in out and "Traceback" not in err
+    assert "interrupted: vehicle switched to LAND" in err and "Traceback" not in err
     assert "Mode LAND" in vehicle_out
     assert (tmp_path / "flight.npz").exists() and (tmp_path / "tracking.png").exists()
 
@@ -420,7 +422,7 @@ def test_no_land_holds_and_an_airborne_vehicle_is_refused(tmp_path):
     failsafe); a second flight against the now airborne vehicle is refused with one line and leaves
     it alone (still STANDBY, still armed, no LAND)."""
     proc, port = start_vehicle("--lockstep")  # not --quiet: its mode announcements are checked
-    base = {"udp": port, "host": "127.0.0.1", "timeout": 60.0, "quiet": True, "lockstep": True}
+    base = {"connect": f"udpin:127.0.0.1:{port}", "timeout": 60.0, "quiet": True, "lockstep": True}
     try:
         first = fly(FlyConfig(traj="hover", duration=4.0, land=False, **base), out=io.StringIO())
         assert first.exit_code == 0, first.message
@@ -439,7 +441,7 @@ def test_no_land_holds_and_an_airborne_vehicle_is_refused(tmp_path):
         assert pos is not None and abs(-pos.z - z_end) < 0.2  # holds its altitude (NED z down)
         out = io.StringIO()
         second = fly(FlyConfig(traj="hover", duration=4.0, log_dir=str(tmp_path), **base), out=out)
-        assert second.exit_code == 2 and "\n" not in second.message
+        assert second.exit_code == 3 and "\n" not in second.message
         assert "vehicle is not on the ground (MAV_LANDED_STATE_IN_AIR)" in second.message, second.message
         assert second.record is None and not (tmp_path / "flight.npz").exists()
     finally:

@@ -56,7 +56,7 @@ class TimeGuard:
         self.last_ms: int | None = None
         self._last_wall = 0.0
         self._candidate: list[tuple[int, float]] = []
-        #: Samples dropped as impossible (out of the window, not confirmed).
+        #: Samples dropped as impossible (out of the window and not, or not yet, confirmed).
         self.dropped = 0
         #: Stale samples (not newer than the last accepted one).
         self.stale = 0
@@ -82,11 +82,12 @@ class TimeGuard:
         # Out of the window: a candidate for a new timeline, or garbage.
         cand = self._candidate
         if cand and not (0 < ms - cand[-1][0] <= self._window(wall - cand[-1][1])):
-            self.dropped += len(cand)
             cand.clear()
         cand.append((ms, wall))
         if len(cand) < self.confirm:
-            return STALE if d <= 0 else DROPPED
+            self.dropped += 1
+            return DROPPED
+        self.dropped -= len(cand) - 1  # those were the new timeline after all
         cand.clear()
         self._take(ms, wall)
         return REBOOT if d < 0 else JUMP
