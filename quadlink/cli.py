@@ -131,6 +131,7 @@ def _add_flight_options(p: argparse.ArgumentParser, ctrl_default: str | None) ->
         help="box the position must stay in [m], trajectory frame (x north/forward, y west/left, z up)",
     )
     p.add_argument("--quiet", action="store_true", help="no status line, no table, warnings only")
+    p.add_argument("--no-plots", action="store_true", help="no PNGs in the log directory")
     p.add_argument(
         "--log-level",
         choices=("DEBUG", "INFO", "WARNING", "ERROR"),

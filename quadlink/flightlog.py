@@ -22,7 +22,8 @@ import json
 from pathlib import Path
 from typing import Any
 
-from quadlink import metrics, plots
+from quadlink import metrics
+from quadlink import plots as figures
 
 
 def metrics_table(rec: Any) -> tuple[str, dict[str, Any]]:
@@ -33,9 +34,10 @@ def metrics_table(rec: Any) -> tuple[str, dict[str, Any]]:
 
 
 def write_flight_log(
-    rec: Any, log_dir: str | Path | None, meta: dict[str, Any] | None = None
+    rec: Any, log_dir: str | Path | None, meta: dict[str, Any] | None = None, plots: bool = True
 ) -> tuple[str, list[Path]]:
-    """Write the log of ``rec`` into ``log_dir`` (None → only compute the table).
+    """Write the log of ``rec`` into ``log_dir`` (None → only compute the table); the PNGs only if
+    ``plots`` and matplotlib is installed.
 
     ``meta`` is merged into ``rec.meta`` first.  Returns (metric table text, files written).
     """
@@ -55,6 +57,6 @@ def write_flight_log(
     doc = {"outcome": rec.meta.get("outcome"), "meta": rec.meta, "metrics": numbers}
     (d / "metrics.json").write_text(json.dumps(doc, indent=2, default=str))
     files += [d / "metrics.txt", d / "metrics.json"]
-    if plots.matplotlib_available():
-        files += plots.plot_flight(rec, d)
+    if plots and figures.matplotlib_available():
+        files += figures.plot_flight(rec, d)
     return table, files

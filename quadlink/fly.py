@@ -196,7 +196,7 @@ class FlyConfig:
     (None → the first autopilot heartbeat); autopilot profile name; anchor "start" | "origin" (None →
     the profile's default); max_pos_error [m], max_tilt [deg], max_alt [m above the anchor] (None →
     default, 0 → off), geofence (x_min, x_max, y_min, y_max, z_min, z_max) [m, anchor frame]; land
-    at the end; allow_unstable; quiet: no status output.
+    at the end; allow_unstable; quiet: no status output; plots: PNGs in the log.
     """
 
     ctrl: str = "asmc"
@@ -226,6 +226,7 @@ class FlyConfig:
     land: bool = True
     allow_unstable: bool = False
     quiet: bool = False
+    plots: bool = True
 
     @classmethod
     def from_args(cls, args: Any, **overrides: Any) -> FlyConfig:
@@ -235,12 +236,13 @@ class FlyConfig:
         kw: dict[str, Any] = {
             name: getattr(args, name)
             for name in cls.__dataclass_fields__
-            if name not in ("log_dir", "lockstep", "land") and hasattr(args, name)
+            if name not in ("log_dir", "lockstep", "land", "plots") and hasattr(args, name)
         }
         kw.update(
             log_dir=getattr(args, "log", None),
             lockstep=True if lockstep else None,
             land=not getattr(args, "no_land", False),
+            plots=not getattr(args, "no_plots", False),
         )
         kw.update(overrides)
         return cls(**kw)
@@ -631,7 +633,12 @@ class Flight:
         assert port is not None
         self.commanding = True
         port.actuate_idle()
-        t0 = port.observe().t
+        # The vehicle's first step may be slow (a simulator warming up): wait for it as for a heartbeat.
+        lost, port.lost_timeout = port.lost_timeout, max(port.lost_timeout, cfg.timeout)
+        try:
+            t0 = port.observe().t
+        finally:
+            port.lost_timeout = lost
         n, t = 1, t0
         while t - t0 < PRESTREAM_S:
             port.actuate_idle()
@@ -685,26 +692,29 @@ class Flight:
         run(controller, reference, port, duration, record=self.record, on_step=on_step)
         status.done()
 
-    def _land(self, command: bool = True) -> None:
+    def _land(self, command: bool = True, insist: bool = False) -> None:
         """Hand over to the vehicle's LAND (``command``; else it was commanded already) and watch it
         to touchdown and disarm.
 
         In lockstep the companion keeps the clock running with the hold setpoint (level, hover
         thrust, SET_ATTITUDE_TARGET: the vehicle's own attitude loop would fly it if anyone switched
         back to offboard); in real time no setpoints are sent (the vehicle's LAND owns the motors).
-        FlightFailedError if the vehicle leaves LAND, crashes, or does not land in time.
+        FlightFailedError if the vehicle leaves LAND, crashes, or does not land in time — unless
+        ``insist`` (the flight has failed already and is being brought down): then every departure
+        from LAND is answered by commanding LAND again, until the vehicle is down or the time is up.
         """
         ctx, port, monitor = self.ctx, self.port, self.monitor
         assert ctx is not None and port is not None and monitor is not None
         monitor.set_phase(LANDING)
         if command:
-            self.profile.land_now(ctx)
+            self.profile.land_now(ctx, timeout=0.2 if insist else 0.5)
             self.say(f"{self.profile.land.name}")
         height = max(0.0, float(port.last_state[4])) if port.last_state is not None else 0.0
         limit = height / max(self.prep.land_speed, 0.05) + LAND_MARGIN_S
         t0, wall0 = port.vehicle_time, time.monotonic()
         conn = ctx.services.conn
-        while monitor.armed and monitor.failure is None:
+        next_insist = 0.0
+        while monitor.armed and (insist or monitor.failure is None):
             if self.prep.lockstep:
                 port.actuate_hold()
                 port.observe()
@@ -714,14 +724,20 @@ class Flight:
                 conn.receive(0.05)
                 if time.monotonic() - wall0 > limit:
                     break
-        if monitor.failure is not None:
+            mode = monitor.custom_mode
+            now = time.monotonic()
+            if insist and mode is not None and not self.profile.is_land(mode) and now >= next_insist:
+                next_insist = now + 0.2
+                self.say(f"vehicle is in {monitor.mode}, not {self.profile.land.name}: commanding it again")
+                with contextlib.suppress(link.CommandFailedError):
+                    self.profile.land_now(ctx, timeout=0.2, retries=1)
+        if monitor.failure is not None and not insist:
             raise FlightFailedError(f"during LAND: {monitor.failure}")
         if monitor.armed:
             on_ground = monitor.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
             if not on_ground:
-                raise FlightFailedError(
-                    f"vehicle did not land within {limit:.0f} s ({monitor.landed_text()})"
-                )
+                why = f"vehicle did not land within {limit:.0f} s ({monitor.landed_text()})"
+                raise FlightFailedError(why)
             ctx.services.arm(False, tick=ctx.tick)
         monitor.set_phase(DONE)
         self.say("landed, disarmed")
@@ -755,8 +771,7 @@ class Flight:
             self.profile.land_now(ctx, timeout=0.2, retries=2)
             self.say(f"{reason}: vehicle switched to {self.profile.land.name}")
             if wait_landing:
-                monitor.failure = None
-                self._land(command=False)
+                self._land(command=False, insist=True)
         except (link.LinkError, OSError, FlightFailedError) as exc:
             self.say(f"{reason}: could not bring the vehicle down cleanly ({_one_line(exc)})")
 
@@ -861,7 +876,9 @@ class Flight:
         if rec is None or len(rec) == 0:
             return
         try:
-            table, files = write_flight_log(rec, self.cfg.log_dir, meta=self._meta(result))
+            table, files = write_flight_log(
+                rec, self.cfg.log_dir, meta=self._meta(result), plots=self.cfg.plots
+            )
         except OSError as exc:
             # Never lose a flight to a full disk or a vanished directory: write it somewhere else.
             fallback = Path(tempfile.mkdtemp(prefix="quadlink-flight-"))
@@ -870,7 +887,7 @@ class Flight:
                 f"writing it to {fallback}"
             )
             try:
-                table, files = write_flight_log(rec, fallback)
+                table, files = write_flight_log(rec, fallback, plots=self.cfg.plots)
             except (OSError, ValueError) as exc2:
                 self.say(f"warning: could not write the flight log: {_one_line(exc2)}")
                 return

@@ -64,7 +64,7 @@ def mavlink_flight(
             # Lockstep results do not depend on wall time; a longer lost timeout only keeps a wall-clock
             # stall of this shared test machine from ending a flight (the lost path has its own test).
             lost_timeout=2.0 if lockstep else 0.5,
-            **{"ctrl": "asmc", "traj": "thesis", "duration": DURATION, **cfg_kw},
+            **{"ctrl": "asmc", "traj": "thesis", "duration": DURATION, "plots": False, **cfg_kw},
         )
         result = fly(cfg, out=io.StringIO())
     finally:

@@ -304,7 +304,9 @@ def test_monitor_failures():
 
 # ---------------------------------------------------------------------------- envelope, anchor
 def test_envelope():
-    env = link.Envelope(max_pos_error=1.0, max_tilt=math.radians(30), max_alt=5.0, fence=(-2, 2, -2, 2, -1, 6))
+    env = link.Envelope(
+        max_pos_error=1.0, max_tilt=math.radians(30), max_alt=5.0, fence=(-2, 2, -2, 2, -1, 6)
+    )
     s = np.zeros(12)
     s[4] = 1.0
     assert env.check(s, np.array([0.0, 0.0, 1.0])) is None
@@ -366,7 +368,10 @@ def test_health_checks():
     sick = tx.sys_status_encode(imu | ahrs, imu | ahrs, imu, 0, 0, -1, -1, 0, 0, 0, 0, 0, 0)
     assert profiles.sys_status_problem(ok, profiles.SENSORS_IMU) is None
     assert "unhealthy MAV_SYS_STATUS_AHRS" in profiles.sys_status_problem(sick, profiles.SENSORS_IMU)
-    assert profiles.estimator_problem(profiles.ESTIMATOR_NEEDED, "ESTIMATOR_STATUS", profiles.ESTIMATOR_NEEDED) is None
+    assert (
+        profiles.estimator_problem(profiles.ESTIMATOR_NEEDED, "ESTIMATOR_STATUS", profiles.ESTIMATOR_NEEDED)
+        is None
+    )
     why = profiles.estimator_problem(mavlink.EKF_ATTITUDE, "EKF_STATUS_REPORT", profiles.EKF_NEEDED)
     assert "EKF_POS_HORIZ_REL" in why and "EKF_ATTITUDE" not in why
 

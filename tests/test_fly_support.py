@@ -130,6 +130,7 @@ def config(connect: str, log_dir: Path | None = None, lockstep: bool = True, **k
         # lockstep results do not depend on wall time; the longer lost timeout only keeps a stall of
         # this shared machine from ending a flight (the lost path has its own test)
         "lost_timeout": 2.0 if lockstep else 0.5,
+        "plots": False,
         **SHORT,
     }
     base.update(kw)
@@ -251,7 +252,9 @@ class PtyCable:
                 os.close(fd)
 
 
-def send_signal_when(proc: subprocess.Popen, path: Path, min_bytes: int, sig: int, timeout: float = 90) -> None:
+def send_signal_when(
+    proc: subprocess.Popen, path: Path, min_bytes: int, sig: int, timeout: float = 90
+) -> None:
     """Wait until ``path`` (a growing .tlog) has ``min_bytes``, then send ``sig`` to ``proc``."""
     wait_for(
         lambda: (path.exists() and path.stat().st_size >= min_bytes) or proc.poll() is not None,

@@ -45,7 +45,10 @@ def test_quadlink_heartbeat_is_seen_by_a_listener():
                 seen.append((time.monotonic() - t0, m))
         assert 2 <= len(seen) <= 4, [t for t, _ in seen]  # 1 Hz: at ~0, 1, 2 s
         m = seen[0][1]
-        assert (m.type, m.autopilot) == (mavutil.mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavutil.mavlink.MAV_AUTOPILOT_INVALID)
+        assert (m.type, m.autopilot) == (
+            mavutil.mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+            mavutil.mavlink.MAV_AUTOPILOT_INVALID,
+        )
         assert m.get_srcComponent() == 191
         gaps = np.diff([t for t, _ in seen])
         assert np.all((gaps > 0.8) & (gaps < 1.4)), gaps
@@ -60,7 +63,7 @@ def _fly_over(vehicle_out: str, connect: str, tmp_path, **kw):
         res = fly_quiet(config(connect, tmp_path, **kw))
     finally:
         vehicle_out_text = stop_vehicle(proc)
-    assert res.exit_code == 0, res.message
+    assert res.exit_code == 0, (res.message, vehicle_out_text[-2000:])
     assert res.outcome.status == "complete" and len(res.record) == round(SHORT["duration"] * 250)
     assert res.record.state[-1, 4] > 1.0  # it took off
     np.testing.assert_allclose(np.diff(res.record.t), 0.004, atol=1e-9)
