@@ -639,13 +639,20 @@ class Flight:
             t0 = port.observe().t
         finally:
             port.lost_timeout = lost
+        samples0 = min(port.att_samples, port.pos_samples)
         n, t = 1, t0
         while t - t0 < PRESTREAM_S:
             port.actuate_idle()
             t = port.observe().t
             n += 1
         port.actuate_idle()
-        self.measured_rate = rate = (n - 1) / (t - t0) if t > t0 else 0.0
+        span = t - t0
+        # What arrives (the slower of the two streams), and how fast this loop kept up with it.
+        rate = (min(port.att_samples, port.pos_samples) - samples0) / span if span > 0 else 0.0
+        self.measured_rate = rate
+        loop_rate = (n - 1) / span if span > 0 else 0.0
+        if loop_rate < RATE_GATE * min(rate, cfg.rate):
+            self.say(f"warning: this computer kept up with {loop_rate:.1f} Hz of {rate:.1f} Hz telemetry")
         if rate >= RATE_GATE * cfg.rate:
             return
         problem = stability_problem(cfg.ctrl, cfg.preset, rate, cfg.output) if rate > 0 else "no telemetry"

@@ -64,7 +64,8 @@ def test_port_in_use_is_one_line(capsys):
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
         rc, _, err = run_cli(capsys, "fly", "--udp", str(port), "--host", "127.0.0.1", "--timeout", "0.2")
-    assert rc == 1 and "cannot listen on udp" in err and "Traceback" not in err
+    assert rc == 1 and f"cannot open udpin:127.0.0.1:{port}: Address already in use" in err
+    assert "Traceback" not in err
 
 
 def test_no_heartbeat(capsys):
@@ -72,7 +73,7 @@ def test_no_heartbeat(capsys):
     rc, _, err = run_cli(
         capsys, "fly", "--udp", str(port), "--host", "127.0.0.1", "--timeout", "0.3", "--quiet"
     )
-    assert rc == 1 and f"no vehicle heartbeat on udp port {port} within 0.3 s" in err
+    assert rc == 3 and f"refused: no vehicle heartbeat on udpin:127.0.0.1:{port} within 0.3 s" in err
 
 
 @pytest.mark.parametrize("tool", ["compare", "train", "bench"])
@@ -136,10 +137,10 @@ def test_vehicle_that_sends_garbage_or_no_telemetry(tmp_path, mode):
     finally:
         stop.set()
         th.join(2)
-    # It never gets as far as flying: the parameter handshake or the telemetry wait fails, one line.
-    assert res.exit_code == 1
+    # It never gets as far as flying: a pre-flight gate (the parameter handshake) refuses, one line.
+    assert res.exit_code == 3
     assert "\n" not in res.message
-    assert any(k in res.message for k in ("vehicle lost", "did not confirm", "did not answer")), res.message
+    assert any(k in res.message for k in ("did not confirm", "did not answer")), res.message
     assert res.record is None or len(res.record) == 0
     if mode == "garbage":
         assert res.bad_datagrams > 0
@@ -150,8 +151,9 @@ def test_real_autopilots_need_attitude_output(capsys):
     assert rc == 2 and "--autopilot px4 accepts --output attitude only" in err
 
 
-def test_status_line_in_place_on_a_tty_and_periodic_otherwise():
+def test_status_line_in_place_on_a_tty_and_periodic_otherwise(caplog):
     import io
+    import logging
 
     from quadlink.fly import StatusLine
 
@@ -170,9 +172,11 @@ def test_status_line_in_place_on_a_tty_and_periodic_otherwise():
 
     plain = io.StringIO()
     line = StatusLine(plain, quiet=False, every=5.0)
-    for k in range(1001):
-        line.update(k * 0.01, 0.0, "OFFBOARD")  # 10 s of vehicle time
-    assert plain.getvalue().count("\n") == 3 and "\r" not in plain.getvalue()  # t = 0, 5, 10
+    with caplog.at_level(logging.INFO, logger="quadlink.fly"):
+        for k in range(1001):
+            line.update(k * 0.01, 0.0, "OFFBOARD")  # 10 s of vehicle time
+    assert plain.getvalue() == ""  # not a tty: log lines, no status line
+    assert len([r for r in caplog.records if "mode OFFBOARD" in r.getMessage()]) == 3  # t = 0, 5, 10
 
     quiet = io.StringIO()
     StatusLine(quiet, quiet=True).update(1.0, 0.0, "OFFBOARD")
@@ -210,7 +214,7 @@ def test_attitude_output_checks_only_the_position_channels(capsys):
     port = free_port()
     argv = ["fly", "--ctrl", "smc", "--rate", "40", "--output", "attitude", "--timeout", "0.2"]
     rc, _, err = run_cli(capsys, *argv, "--udp", str(port), "--host", "127.0.0.1", "--quiet")
-    assert rc == 1 and "no vehicle heartbeat" in err  # got past the stability check
+    assert rc == 3 and "no vehicle heartbeat" in err  # got past the stability check
     rc, _, err = run_cli(capsys, "fly", "--preset", "thesis", "--ctrl", "smc", "--output", "attitude")
     assert rc == 2 and "channel z" in err and "use --preset digital" in err  # not phi (484)
 

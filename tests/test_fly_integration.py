@@ -457,10 +457,10 @@ def test_a_failed_log_write_keeps_the_flight(tmp_path, monkeypatch):
     real = flightlog.write_flight_log
     target = tmp_path / "log"
 
-    def failing(rec, log_dir, meta=None):
+    def failing(rec, log_dir, meta=None, **kw):
         if log_dir is not None and Path(log_dir) == target:
             raise OSError(28, "No space left on device")
-        return real(rec, log_dir, meta)
+        return real(rec, log_dir, meta, **kw)
 
     monkeypatch.setattr(flightlog, "write_flight_log", failing)
     res = mavlink_flight(target, traj="hover", duration=1.0, land=False)

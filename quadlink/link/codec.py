@@ -30,6 +30,7 @@ from typing import Any, NamedTuple
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
+from pymavlink.generator.mavcrc import mcrf4xx  # noqa: E402  (fastcrc's CRC-16/MCRF4XX, or None)
 
 #: Messages decoded by the fast path (flat payloads of numbers; the control loop's telemetry).
 FAST_MESSAGES = (mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
@@ -41,7 +42,25 @@ SIGNING_EPOCH_UNIX = 1420070400
 _V1, _V2 = mavlink.PROTOCOL_MARKER_V1, mavlink.PROTOCOL_MARKER_V2
 _SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
 _SIG_LEN = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
-_CRC = struct.Struct("<H")
+_HEAD_V2 = struct.Struct("<BBBBBBBHB")
+_HEAD_V1 = struct.Struct("<BBBBBB")
+#: One CRC_EXTRA byte per message id, ready to feed the checksum.
+_EXTRA_BYTES = [bytes((k,)) for k in range(256)]
+
+
+def _crc_slow(body: bytes, extra: int) -> int:
+    crc = mavlink.x25crc(body)
+    crc.accumulate(_EXTRA_BYTES[extra])
+    return int(crc.crc)
+
+
+if mcrf4xx is not None:  # pymavlink's own fast path (the fastcrc package), without its wrapper object
+
+    def _crc(body: bytes, extra: int) -> int:
+        return int(mcrf4xx(_EXTRA_BYTES[extra], mcrf4xx(body, 0xFFFF)))
+
+else:  # pragma: no cover - pymavlink without fastcrc
+    _crc = _crc_slow
 
 
 def signing_key_bytes(text: str) -> bytes:
@@ -137,6 +156,7 @@ class Codec:
         n = len(data)
         i = 0
         c = self.counters
+        crc_extra = self._crc_extra
         while i < n:
             b = data[i]
             if b != _V2 and b != _V1:
@@ -152,34 +172,31 @@ class Codec:
                 if n - i < 10:
                     self._incomplete(data, i)
                     break
-                flags = data[i + 2]
+                _m, length, flags, _c, _s, sysid, compid, id_lo, id_hi = _HEAD_V2.unpack_from(data, i)
                 if flags & ~_SIGNED:
                     c.bad_crc += 1
                     i += 1
                     continue
-                sig = _SIG_LEN if flags & _SIGNED else 0
-                total = 12 + data[i + 1] + sig
-                msgid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
-                sysid, compid = data[i + 5], data[i + 6]
+                sig = _SIG_LEN if flags else 0
+                total = 12 + length + sig
+                msgid = id_lo | id_hi << 16
             else:
                 if n - i < 6:
                     self._incomplete(data, i)
                     break
+                _m, length, _s, sysid, compid, msgid = _HEAD_V1.unpack_from(data, i)
                 sig = 0
-                total = 8 + data[i + 1]
-                msgid, sysid, compid = data[i + 5], data[i + 3], data[i + 4]
+                total = 8 + length
             if n - i < total:
                 self._incomplete(data, i)
                 break
-            extra = self._crc_extra.get(msgid)
+            extra = crc_extra.get(msgid)
             if extra is None:
                 c.unknown += 1
                 i += 1
                 continue
             end = i + total - sig
-            crc = mavlink.x25crc(data[i + 1 : end - 2])
-            crc.accumulate(bytes((extra,)))
-            if crc.crc != _CRC.unpack_from(data, end - 2)[0]:
+            if _crc(data[i + 1 : end - 2], extra) != data[end - 2] | data[end - 1] << 8:
                 c.bad_crc += 1
                 i += 1
                 continue

@@ -223,16 +223,19 @@ class MavlinkConnection:
             v = self.vehicle
             if v is None:
                 return 0
+        if v.address is not None and addr != v.address:
+            self.stats.impostor_frames += sum(1 for f in frames if f.sysid == v.sysid)
+            self.other_systems.update(f.sysid for f in frames if f.sysid != v.sysid)
+            return 0
+        sysid, compid = v.sysid, v.compid
         accepted: list[Frame] = []
         for f in frames:
-            if f.sysid != v.sysid:
-                self.other_systems.add(f.sysid)
-            elif f.compid != v.compid:
-                self.stats.other_components += 1
-            elif v.address is not None and addr != v.address:
-                self.stats.impostor_frames += 1
-            else:
+            if f.sysid == sysid and f.compid == compid:
                 accepted.append(f)
+            elif f.sysid != sysid:
+                self.other_systems.add(f.sysid)
+            else:
+                self.stats.other_components += 1
         if not accepted:
             return 0
         if self.tlog is not None:

@@ -45,7 +45,7 @@ from quadlink.model import NominalModel  # noqa: E402
 
 #: Lockstep: first resend of the last setpoint after this long without a fresh observation [wall s],
 #: doubling up to RESEND_MAX_S.
-RESEND_FIRST_S = 0.03
+RESEND_FIRST_S = 0.05
 RESEND_MAX_S = 0.16
 
 
@@ -92,6 +92,9 @@ class MavlinkPort:
         self.resends = 0
         #: Telemetry samples dropped: a non-finite field, or an impossible time stamp.
         self.nan_samples = 0
+        #: Telemetry samples accepted per stream (the achieved stream rates).
+        self.att_samples = 0
+        self.pos_samples = 0
         #: Confirmed forward jumps of the vehicle clock (accepted after TimeGuard.confirm samples).
         self.clock_jumps = 0
         self.att_guard = TimeGuard()
@@ -134,6 +137,7 @@ class MavlinkPort:
             return
         if self._take(m, self.att_guard, "ATTITUDE"):
             self._att = m
+            self.att_samples += 1
 
     def _on_position(self, m: Any) -> None:
         if not (
@@ -148,6 +152,7 @@ class MavlinkPort:
             return
         if self._take(m, self.pos_guard, "LOCAL_POSITION_NED"):
             self._pos = m
+            self.pos_samples += 1
 
     @property
     def dropped_stamps(self) -> int:
