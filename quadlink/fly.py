@@ -484,6 +484,8 @@ class Flight:
         self.measured_rate: float | None = None
         #: Set once the flight starts commanding the vehicle (a stop then lands or disarms it).
         self.commanding = False
+        #: The outcome once decided (kept if a signal interrupts the landing watch that follows).
+        self.outcome: Outcome | None = None
 
     # ------------------------------------------------------------------ helpers
     def say(self, text: str) -> None:
@@ -785,17 +787,16 @@ class Flight:
     # -------------------------------------------------------------------- run
     def run(self) -> FlyResult:
         wall0 = time.perf_counter()
-        outcome: Outcome | None = None
         with interrupts_as_exceptions():
             try:
                 outcome = self._run()
-            except Interrupted:  # a second signal while watching a landing after an abort
+            except Interrupted as exc:  # a signal while watching the landing after an abort/failure
                 stopping()
-                self.say("interrupted while watching the landing")
-                outcome = outcome or Outcome.of(EXIT_SIGINT, "interrupted while stopping")
+                name = signal.Signals(exc.signum).name
+                self.say(f"{name} while watching the landing: stopped watching")
+                outcome = self.outcome or Outcome.of(EXIT_SIGINT, f"interrupted ({name})")
             stopping()
             self.status.done()
-            outcome = outcome or Outcome.of(EXIT_FLIGHT_FAILED, "stopped")
             result = FlyResult(outcome.exit_code, outcome.cause, outcome=outcome)
             result.wall_time = time.perf_counter() - wall0
             result.record = self.record
@@ -855,11 +856,11 @@ class Flight:
             outcome = Outcome.of(EXIT_REFUSED, f"refused: {exc}")
             self._safe_stop("refused", wait_landing=False)
         except EnvelopeAbortError as exc:
-            outcome = Outcome.of(EXIT_ABORTED, str(exc))
+            outcome = self.outcome = Outcome.of(EXIT_ABORTED, str(exc))
             self.say(outcome.cause)
             self._safe_stop("aborted", wait_landing=True)
         except FlightFailedError as exc:
-            outcome = Outcome.of(EXIT_FLIGHT_FAILED, f"flight failed: {exc}")
+            outcome = self.outcome = Outcome.of(EXIT_FLIGHT_FAILED, f"flight failed: {exc}")
             self.say(outcome.cause)
             self._safe_stop("failed", wait_landing=True)
         except FlightError as exc:
@@ -868,13 +869,21 @@ class Flight:
             self._safe_stop("stopped", wait_landing=False)
         except link.LinkError as exc:  # vehicle lost, connection closed, command never answered
             stopping()
-            outcome = Outcome.of(EXIT_FLIGHT_FAILED, str(exc))
+            outcome = Outcome.of(EXIT_FLIGHT_FAILED, str(exc) + self._impostor_note())
             self._safe_stop("stopped", wait_landing=False)
         except OSError as exc:  # a socket or file error mid-flight: keep what was recorded
             stopping()
             outcome = Outcome.of(EXIT_FLIGHT_FAILED, f"I/O error: {_one_line(exc)}")
             self._safe_stop("stopped", wait_landing=False)
         return outcome
+
+    def _impostor_note(self) -> str:
+        n = self.conn.stats.impostor_frames if self.conn is not None else 0
+        if not n:
+            return ""
+        return (
+            f" ({n} frames claimed the vehicle's identity from another address: two vehicles with one sysid?)"
+        )
 
     def _report(self, result: FlyResult) -> None:
         from quadlink.flightlog import write_flight_log

@@ -67,7 +67,7 @@ def _fly(ctrl: str, disturbance: str, log_dir: Path) -> tuple[FlightRecord, str]
             "fly",
             *("--ctrl", ctrl, "--traj", "thesis", "--duration", str(DURATION)),
             *("--udp", str(port), "--host", "127.0.0.1", "--lockstep", "--timeout", "60"),
-            *("--log", str(log_dir), "--quiet", "--no-land"),
+            *("--log", str(log_dir), "--quiet", "--no-land", "--no-plots"),
         ]
         try:
             out = subprocess.run(cmd, capture_output=True, text=True, timeout=180, cwd=REPO, env=env)

@@ -241,11 +241,12 @@ class Codec:
             v2 = raw[0] == _V2
             head = 10 if v2 else 6
             sig = _SIG_LEN if v2 and raw[2] & _SIGNED else 0
-            payload = raw[head : len(raw) - 2 - sig]
             size = unpacker.size
-            if len(payload) < size:  # MAVLink 2 trims trailing zero bytes of the payload
-                payload = payload + bytes(size - len(payload))
-            t = unpacker.unpack_from(payload)
+            if len(raw) - head - 2 - sig >= size:
+                t = unpacker.unpack_from(raw, head)
+            else:  # MAVLink 2 trims trailing zero bytes of the payload: pad them back
+                payload = raw[head : len(raw) - 2 - sig]
+                t = unpacker.unpack_from(payload + bytes(size - len(payload)))
             return cls._make(t if orders is None else [t[k] for k in orders])
         try:
             return self._decoder.decode(bytearray(raw))

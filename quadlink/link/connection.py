@@ -178,16 +178,21 @@ class MavlinkConnection:
             self.send(self._hb)
 
     # ----------------------------------------------------------------- receiving
-    def receive(self, timeout: float) -> int:
+    def receive(self, timeout: float, wait_first: bool = False) -> int:
         """Read for up to ``timeout`` [s] wall time; returns how many vehicle messages were accepted.
 
         Returns as soon as something from the vehicle was accepted (after draining what is already
-        queued, at most :data:`MAX_READS_PER_PASS` reads).  Also sends the companion heartbeat when due.
+        queued, at most :data:`MAX_READS_PER_PASS` reads).  ``wait_first``: the caller knows nothing
+        is queued yet (a lockstep answer in flight), so block in ``select`` before the first read.
+        Also sends the companion heartbeat when due.
         """
         if self.closed:
             return 0
         transport = self.transport
-        deadline = time.monotonic() + max(0.0, timeout)
+        now = time.monotonic()
+        deadline = now + max(0.0, timeout)
+        if wait_first:
+            transport.wait(min(deadline, self._next_hb) - now)
         got = 0
         reads = 0
         while True:

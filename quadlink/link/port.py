@@ -125,14 +125,9 @@ class MavlinkPort:
         return True
 
     def _on_attitude(self, m: Any) -> None:
-        if not (
-            math.isfinite(m.roll)
-            and math.isfinite(m.pitch)
-            and math.isfinite(m.yaw)
-            and math.isfinite(m.rollspeed)
-            and math.isfinite(m.pitchspeed)
-            and math.isfinite(m.yawspeed)
-        ):
+        # One test for all six: a NaN or an infinity anywhere makes the sum non-finite (and a sum
+        # that overflows float32-range values cannot come from a real attitude either).
+        if not math.isfinite(m.roll + m.pitch + m.yaw + m.rollspeed + m.pitchspeed + m.yawspeed):
             self.nan_samples += 1
             return
         if self._take(m, self.att_guard, "ATTITUDE"):
@@ -140,14 +135,7 @@ class MavlinkPort:
             self.att_samples += 1
 
     def _on_position(self, m: Any) -> None:
-        if not (
-            math.isfinite(m.x)
-            and math.isfinite(m.y)
-            and math.isfinite(m.z)
-            and math.isfinite(m.vx)
-            and math.isfinite(m.vy)
-            and math.isfinite(m.vz)
-        ):
+        if not math.isfinite(m.x + m.y + m.z + m.vx + m.vy + m.vz):
             self.nan_samples += 1
             return
         if self._take(m, self.pos_guard, "LOCAL_POSITION_NED"):
@@ -197,7 +185,8 @@ class MavlinkPort:
                     self.resends += 1
                 wait = min(2.0 * wait, RESEND_MAX_S)
                 next_resend = now + wait
-            conn.receive(min(deadline, next_resend) - now)
+            # In lockstep the answer to the setpoint just sent is not there yet: wait before reading.
+            conn.receive(min(deadline, next_resend) - now, wait_first=self.lockstep)
         a, p = self._att, self._pos
         ms = max(a.time_boot_ms, p.time_boot_ms)
         state = frames.model_state_from_ned(
