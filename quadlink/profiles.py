@@ -143,7 +143,13 @@ class AutopilotProfile:
         """The parameter gate (raise :class:`GateRefusedError`)."""
 
     def health_problem(self, ctx: Context) -> str | None:
-        """Why the vehicle's attitude / local-position estimate is not usable yet, or None."""
+        """Why the vehicle's attitude / local-position estimate is not usable yet, or None: the IMU
+        and every present, enabled sensor healthy (SYS_STATUS), then the family's estimator report."""
+        m = ctx.monitor
+        return sys_status_problem(m.sys_status, required=SENSORS_IMU) or self.estimate_problem(m)
+
+    def estimate_problem(self, m: VehicleMonitor) -> str | None:
+        """The family's estimator report (ESTIMATOR_STATUS, EKF_STATUS_REPORT, ...)."""
         raise NotImplementedError
 
     def refresh_health(self, ctx: Context) -> None:
@@ -168,8 +174,9 @@ class AutopilotProfile:
         try:
             ctx.services.arm(True, tick=ctx.tick)
         except CommandFailedError as exc:
-            texts = [t for t in ctx.monitor.recent_texts(since - 1.0) if "arm" in t.lower() or ":" in t]
-            raise GateRefusedError(f"arming refused ({exc}){': ' + texts[-1] if texts else ''}") from None
+            texts = ctx.monitor.recent_texts(since, max_severity=mavlink.MAV_SEVERITY_WARNING)
+            said = f"; vehicle says {texts[-1]!r}" if texts else ""
+            raise GateRefusedError(f"arming refused ({exc}){said}") from None
         self._confirm(ctx, lambda: ctx.monitor.armed, "arming")
 
     def _confirm(self, ctx: Context, ok: Callable[[], bool], what: str) -> None:
@@ -280,13 +287,9 @@ class SimProfile(AutopilotProfile):
             conn.unsubscribe(mavlink.MAVLINK_MSG_ID_ATTITUDE, seen)
         return len(stamps) < 2 or max(stamps) == min(stamps)
 
-    def health_problem(self, ctx: Context) -> str | None:
-        m = ctx.monitor
-        problem = sys_status_problem(m.sys_status, required=SENSORS_IMU)
-        if problem is not None:
-            return problem
+    def estimate_problem(self, m: VehicleMonitor) -> str | None:
         if m.estimator_status is not None:
-            return estimator_problem(m.estimator_status.flags, "ESTIMATOR_STATUS", ESTIMATOR_NEEDED)
+            return flags_problem(m.estimator_status, "ESTIMATOR_STATUS", ESTIMATOR_NEEDED)
         return None if m.home_position is not None else "no ESTIMATOR_STATUS and no HOME_POSITION yet"
 
     def refresh_health(self, ctx: Context) -> None:
@@ -339,14 +342,8 @@ class Px4Profile(AutopilotProfile):
             )
         _warn_hover(ctx, "MPC_THR_HOVER")
 
-    def health_problem(self, ctx: Context) -> str | None:
-        m = ctx.monitor
-        problem = sys_status_problem(m.sys_status, required=SENSORS_IMU)
-        if problem is not None:
-            return problem
-        if m.estimator_status is None:
-            return "no ESTIMATOR_STATUS yet"
-        return estimator_problem(m.estimator_status.flags, "ESTIMATOR_STATUS", ESTIMATOR_NEEDED)
+    def estimate_problem(self, m: VehicleMonitor) -> str | None:
+        return flags_problem(m.estimator_status, "ESTIMATOR_STATUS", ESTIMATOR_NEEDED)
 
 
 # ---------------------------------------------------------------------------- ArduPilot
@@ -389,16 +386,10 @@ class ArduPilotProfile(AutopilotProfile):
             )
         _warn_hover(ctx, "MOT_THST_HOVER")
 
-    def health_problem(self, ctx: Context) -> str | None:
-        m = ctx.monitor
-        problem = sys_status_problem(m.sys_status, required=SENSORS_IMU)
-        if problem is not None:
-            return problem
-        if m.ekf_status is None:
-            return "no EKF_STATUS_REPORT yet"
-        if int(m.ekf_status.flags) & mavlink.EKF_UNINITIALIZED:
+    def estimate_problem(self, m: VehicleMonitor) -> str | None:
+        if m.ekf_status is not None and int(m.ekf_status.flags) & mavlink.EKF_UNINITIALIZED:
             return "EKF_STATUS_REPORT: EKF not initialised"
-        return estimator_problem(m.ekf_status.flags, "EKF_STATUS_REPORT", EKF_NEEDED)
+        return flags_problem(m.ekf_status, "EKF_STATUS_REPORT", EKF_NEEDED)
 
     def hold_now(self, ctx: Context) -> str:
         try:
@@ -458,10 +449,17 @@ def sys_status_problem(m: Any, required: int) -> str | None:
     return None
 
 
-def estimator_problem(flags: int, what: str, needed: int) -> str | None:
-    enum = "ESTIMATOR_STATUS_FLAGS" if what == "ESTIMATOR_STATUS" else "EKF_STATUS_FLAGS"
-    lacking = needed & ~int(flags)
-    return f"{what}: no valid {_bit_names(enum, lacking)}" if lacking else None
+#: The flags enum of each estimator report.
+_FLAG_ENUMS = {"ESTIMATOR_STATUS": "ESTIMATOR_STATUS_FLAGS", "EKF_STATUS_REPORT": "EKF_STATUS_FLAGS"}
+
+
+def flags_problem(msg: Any, what: str, needed: int) -> str | None:
+    """An estimator report (``what``: ESTIMATOR_STATUS or EKF_STATUS_REPORT) lacking any of the
+    ``needed`` flags, or not received yet; None when all are set."""
+    if msg is None:
+        return f"no {what} yet"
+    lacking = needed & ~int(msg.flags)
+    return f"{what}: no valid {_bit_names(_FLAG_ENUMS[what], lacking)}" if lacking else None
 
 
 def _warn_hover(ctx: Context, name: str) -> None:

@@ -10,7 +10,6 @@ from __future__ import annotations
 import io
 import json
 import os
-import signal
 import subprocess
 import sys
 import threading
@@ -384,29 +383,6 @@ def test_real_time_through_loss_and_latency(tmp_path, record_property):
     for res in (clean, bad):
         assert res.record.t[-1] > REALTIME_S - 0.5
         assert np.abs(res.record.state[:, [6, 8]]).max() < 0.5  # no attitude limit cycle [rad]
-
-
-def test_ctrl_c_lands_and_keeps_the_log(tmp_path):
-    proc, port = start_vehicle("--lockstep")
-    env = dict(os.environ, PYTHONPATH=str(REPO))
-    cmd = [sys.executable, "-m", "quadlink", "fly", "--traj", "hover", "--udp", str(port)]
-    cmd += ["--host", "127.0.0.1", "--lockstep", "--timeout", "60", "--log", str(tmp_path)]
-    fl = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-    try:
-        deadline = time.monotonic() + 60
-        while not (tmp_path / "flight.tlog").exists() or (tmp_path / "flight.tlog").stat().st_size < 200_000:
-            assert time.monotonic() < deadline and fl.poll() is None, "flight did not start"
-            time.sleep(0.1)
-        fl.send_signal(signal.SIGINT)
-        out, err = fl.communicate(timeout=30)
-    finally:
-        if fl.poll() is None:
-            fl.kill()
-        vehicle_out = stop_vehicle(proc)
-    assert fl.returncode == 130, err
-    assert "interrupted: vehicle switched to LAND" in err and "Traceback" not in err
-    assert "Mode LAND" in vehicle_out
-    assert (tmp_path / "flight.npz").exists() and (tmp_path / "tracking.png").exists()
 
 
 def test_signed_flight(tmp_path):

@@ -368,12 +368,14 @@ def test_health_checks():
     sick = tx.sys_status_encode(imu | ahrs, imu | ahrs, imu, 0, 0, -1, -1, 0, 0, 0, 0, 0, 0)
     assert profiles.sys_status_problem(ok, profiles.SENSORS_IMU) is None
     assert "unhealthy MAV_SYS_STATUS_AHRS" in profiles.sys_status_problem(sick, profiles.SENSORS_IMU)
-    assert (
-        profiles.estimator_problem(profiles.ESTIMATOR_NEEDED, "ESTIMATOR_STATUS", profiles.ESTIMATOR_NEEDED)
-        is None
-    )
-    why = profiles.estimator_problem(mavlink.EKF_ATTITUDE, "EKF_STATUS_REPORT", profiles.EKF_NEEDED)
+    est = tx.estimator_status_encode(0, profiles.ESTIMATOR_NEEDED, 0, 0, 0, 0, 0, 0, 0, 0)
+    assert profiles.flags_problem(est, "ESTIMATOR_STATUS", profiles.ESTIMATOR_NEEDED) is None
+    ekf = tx.ekf_status_report_encode(mavlink.EKF_ATTITUDE, 0, 0, 0, 0, 0)
+    why = profiles.flags_problem(ekf, "EKF_STATUS_REPORT", profiles.EKF_NEEDED)
     assert "EKF_POS_HORIZ_REL" in why and "EKF_ATTITUDE" not in why
+    assert (
+        profiles.flags_problem(None, "EKF_STATUS_REPORT", profiles.EKF_NEEDED) == "no EKF_STATUS_REPORT yet"
+    )
 
 
 # ---------------------------------------------------------------------------- connection and port

@@ -238,7 +238,9 @@ def test_a_second_ctrl_c_while_stopping_loses_nothing(tmp_path):
             if fl.poll() is None:
                 fl.kill()
     assert fl.returncode == 130, err
-    assert "Traceback" not in err
+    assert "interrupted: vehicle switched to LAND" in err and "Traceback" not in err
+    assert "received while stopping" in err or "SIGINT" in err
+    assert "Mode LAND" in v.output
     assert len(np.load(tmp_path / "flight.npz")["t"]) > 100
     doc = json.loads((tmp_path / "metrics.json").read_text())
     assert doc["outcome"]["status"] == "interrupted"

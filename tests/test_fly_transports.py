@@ -72,25 +72,21 @@ def _fly_over(vehicle_out: str, connect: str, tmp_path, **kw):
     return res, vehicle_out_text
 
 
-@needs("out_forms")
-def test_fly_over_udpout(tmp_path):
-    """The vehicle listens (``--out udpin:``), quadlink sends first (``--connect udpout:``)."""
-    port = free_udp_port()
-    _fly_over(f"udpin:127.0.0.1:{port}", f"udpout:127.0.0.1:{port}", tmp_path)
+#: vehicle --out, quadlink --connect (PORT is a free port): the vehicle listens and quadlink sends
+#: first (udpout); the vehicle is a TCP server (tcp); quadlink is the TCP server (tcpin)
+NETWORK_LINKS = {
+    "udpout": ("udpin:127.0.0.1:PORT", "udpout:127.0.0.1:PORT", free_udp_port),
+    "tcp": ("tcpin:127.0.0.1:PORT", "tcp:127.0.0.1:PORT", free_tcp_port),
+    "tcpin": ("tcp:127.0.0.1:PORT", "tcpin:127.0.0.1:PORT", free_tcp_port),
+}
 
 
 @needs("out_forms")
-def test_fly_over_tcp(tmp_path):
-    """The vehicle is a TCP server (``--out tcpin:``), quadlink connects (``--connect tcp:``)."""
-    port = free_tcp_port()
-    _fly_over(f"tcpin:127.0.0.1:{port}", f"tcp:127.0.0.1:{port}", tmp_path)
-
-
-@needs("out_forms")
-def test_fly_over_tcpin(tmp_path):
-    """quadlink is the TCP server (``--connect tcpin:``), the vehicle connects (``--out tcp:``)."""
-    port = free_tcp_port()
-    _fly_over(f"tcp:127.0.0.1:{port}", f"tcpin:127.0.0.1:{port}", tmp_path)
+@pytest.mark.parametrize("kind", list(NETWORK_LINKS))
+def test_fly_over_udpout_tcp_and_tcpin(tmp_path, kind):
+    vehicle_out, connect, free = NETWORK_LINKS[kind]
+    port = str(free())
+    _fly_over(vehicle_out.replace("PORT", port), connect.replace("PORT", port), tmp_path)
 
 
 @needs("out_forms")

@@ -68,7 +68,8 @@ def signing_key_bytes(text: str) -> bytes:
 
     64 hexadecimal digits are taken as the key itself; anything else is a passphrase: the SHA-256
     of its UTF-8 bytes exactly as given, no stripping (MAVProxy's ``signing setup``).  The vehicle
-    applies the same rule (``sim_vehicle.cli.parse_signing_key``; tests/test_signing_rule.py).
+    applies the same rule in its own copy (``sim_vehicle.cli.parse_signing_key``): the two processes
+    share nothing but the wire, and tests/test_signing_rule.py checks that the copies agree.
     """
     if not text:
         raise ValueError("signing key must not be empty")

@@ -198,8 +198,9 @@ class VehicleMonitor:
         s = self.landed_state
         return "no landed state" if s is None else enum_name("MAV_LANDED_STATE", s)
 
-    def recent_texts(self, since: float = -math.inf) -> list[str]:
-        return [t for w, _s, t in self.texts if w >= since]
+    def recent_texts(self, since: float = -math.inf, max_severity: int = 7) -> list[str]:
+        """STATUSTEXTs received since wall time ``since`` with severity ≤ ``max_severity``."""
+        return [t for w, s, t in self.texts if w >= since and s <= max_severity]
 
     # ------------------------------------------------------------------ expectations
     def set_phase(self, phase: str) -> None:
