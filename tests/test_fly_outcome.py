@@ -239,11 +239,11 @@ def test_a_second_ctrl_c_while_stopping_loses_nothing(tmp_path):
                 fl.kill()
     assert fl.returncode == 130, err
     assert "interrupted: vehicle switched to LAND" in err and "Traceback" not in err
-    assert "received while stopping" in err or "SIGINT" in err
     assert "Mode LAND" in v.output
     assert len(np.load(tmp_path / "flight.npz")["t"]) > 100
     doc = json.loads((tmp_path / "metrics.json").read_text())
     assert doc["outcome"]["status"] == "interrupted"
+    assert doc["meta"]["link_stats"]["signals_ignored_while_stopping"] == 1  # the second one
     _tlog_is_whole(tmp_path / "flight.tlog")
 
 
