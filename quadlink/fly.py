@@ -153,6 +153,7 @@ def interrupts_as_exceptions() -> Iterator[None]:
 
     old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
     was_stopping = _SignalState.stopping
+    _SignalState.ignored = 0
     try:
         yield
     finally:
