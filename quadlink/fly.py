@@ -487,6 +487,9 @@ class Flight:
         self.commanding = False
         #: The outcome once decided (kept if a signal interrupts the landing watch that follows).
         self.outcome: Outcome | None = None
+        #: Wall time [s] and control cycles of the trajectory phase (the loop's own speed).
+        self.fly_wall = 0.0
+        self.fly_cycles = 0
 
     # ------------------------------------------------------------------ helpers
     def say(self, text: str) -> None:
@@ -699,7 +702,12 @@ class Flight:
             if why is not None:
                 raise EnvelopeAbortError(f"abort envelope: {why} at t = {tau:.2f} s")
 
-        run(controller, reference, port, duration, record=self.record, on_step=on_step)
+        wall0, cycles0 = time.perf_counter(), port.cycles
+        try:
+            run(controller, reference, port, duration, record=self.record, on_step=on_step)
+        finally:
+            self.fly_wall = time.perf_counter() - wall0
+            self.fly_cycles = port.cycles - cycles0
         status.done()
 
     def _land(self, command: bool = True, insist: bool = False) -> None:
@@ -919,8 +927,8 @@ class Flight:
             for f in files:
                 self.out.write(f"  wrote {f}\n")
             self.out.write(
-                f"{result.cycles} control cycles in {result.wall_time:.1f} s wall "
-                f"({result.cycles / max(result.wall_time, 1e-9):.0f} cycles/s); "
+                f"{result.cycles} control cycles in {result.wall_time:.1f} s wall; trajectory "
+                f"{self.fly_cycles} cycles at {self.fly_cycles / max(self.fly_wall, 1e-9):.0f} cycles/s; "
                 f"{result.bad_datagrams} bad frames dropped; outcome {STATUS[result.exit_code]}\n"
             )
             if self.conn is not None and self.conn.other_systems:
@@ -948,6 +956,8 @@ class Flight:
             meta["anchor"] = self.port.anchor.as_dict()
         if self.measured_rate is not None:
             meta["telemetry_rate_hz"] = self.measured_rate
+        if self.fly_wall > 0:
+            meta["loop_cycles_per_s"] = self.fly_cycles / self.fly_wall
         if result is not None:
             meta.update(exit_code=result.exit_code, message=result.message, cycles=result.cycles)
             if result.outcome is not None:

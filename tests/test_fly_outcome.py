@@ -340,7 +340,7 @@ def test_a_wrongly_signed_datagram_with_a_future_timestamp_changes_nothing(tmp_p
 def test_lockstep_survives_one_percent_loss_both_ways(tmp_path):
     with vehicle("--lockstep", "--loss", "0.01", "--seed", "5") as v:
         res = fly_quiet(config(v.url, tmp_path, duration=8.0))
-    assert res.exit_code == 0, res.message
+    assert res.exit_code == 0, (res.message, v.output[-1500:])
     assert len(res.record) == 2000
     np.testing.assert_allclose(np.diff(res.record.t), 0.004, atol=1e-9)  # one step per setpoint
     assert res.record.meta["link_stats"]["resends"] > 0
