@@ -379,13 +379,17 @@ def discrete_loop_gains(ctrl: str, preset: str, rate: float) -> list[float] | No
     A sampled boundary-layer SMC channel is stable only if this is < 2
     (:func:`quadlink.control.params.discrete_pole_products`, docs/thesis.md).
     """
-    from quadlink.control.params import discrete_pole_products, get_preset
+    from quadlink.control import params as control_params
 
-    p = get_preset(preset)
-    if ctrl == "smc":
-        return discrete_pole_products(p.smc, p.k_smc, 1.0 / rate)
-    if ctrl == "asmc" and p.default_law == "tracking":
-        return discrete_pole_products(p.asmc, tuple(q.k_max for q in p.tracking_law), 1.0 / rate)
+    try:
+        p = control_params.get_preset(preset)
+        pole_products = control_params.discrete_pole_products
+        if ctrl == "smc":
+            return list(pole_products(p.smc, p.k_smc, 1.0 / rate))
+        if ctrl == "asmc" and p.default_law == "tracking":
+            return list(pole_products(p.asmc, tuple(q.k_max for q in p.tracking_law), 1.0 / rate))
+    except (AttributeError, TypeError) as exc:  # a parameter set this check does not know
+        log.warning("discrete-time stability check unavailable for preset %r: %s", preset, _one_line(exc))
     return None
 
 
