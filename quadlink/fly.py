@@ -372,31 +372,37 @@ def build_reference(traj: str) -> Any:
         raise FlightError(f"trajectory {traj!r}: {_one_line(exc)}") from None
 
 
-def discrete_loop_gains(ctrl: str, preset: str, rate: float) -> list[float] | None:
+def discrete_loop_gains(ctrl: str, params: Any, rate: float) -> list[float] | None:
     """T·(μ_i + k_max,i/ε_i) per channel at period T = 1/rate for controllers whose k is bounded a
-    priori (SMC: fixed k; ASMC with the tracking law: k ≤ k_max), else None.
+    priori (SMC: fixed k; ASMC with the tracking law: k ≤ k_max), else None.  ``params`` is a preset
+    name, a parameter file or a loaded parameter set.
 
-    A sampled boundary-layer SMC channel is stable only if this is < 2
-    (:func:`quadlink.control.params.discrete_pole_products`, docs/thesis.md).
+    A sampled boundary-layer SMC channel is stable only if this is < 2 (``quadlink.control.stability``,
+    docs/thesis.md).
     """
     from quadlink.control import params as control_params
+    from quadlink.control import stability
 
     try:
-        p = control_params.get_preset(preset)
-        pole_products = control_params.discrete_pole_products
+        loop_gains = getattr(stability, "discrete_loop_gains", None)
+        resolve = getattr(control_params, "resolve_params", None)
+        if loop_gains is not None and resolve is not None:  # the controller package's own check
+            return loop_gains(ctrl, resolve(params), rate)
+        p = control_params.get_preset(params)
         if ctrl == "smc":
-            return list(pole_products(p.smc, p.k_smc, 1.0 / rate))
+            return list(control_params.discrete_pole_products(p.smc, p.k_smc, 1.0 / rate))
         if ctrl == "asmc" and p.default_law == "tracking":
-            return list(pole_products(p.asmc, tuple(q.k_max for q in p.tracking_law), 1.0 / rate))
-    except (AttributeError, TypeError) as exc:  # a parameter set this check does not know
-        log.warning("discrete-time stability check unavailable for preset %r: %s", preset, _one_line(exc))
+            k_max = tuple(q.k_max for q in p.tracking_law)
+            return list(control_params.discrete_pole_products(p.asmc, k_max, 1.0 / rate))
+    except (AttributeError, TypeError, ValueError) as exc:  # a parameter set this check cannot read
+        log.warning("discrete-time stability check unavailable for %r: %s", params, _one_line(exc))
     return None
 
 
-def stability_problem(ctrl: str, preset: str, rate: float, output: str) -> str | None:
-    """Why ``ctrl`` with ``preset`` is unstable at ``rate`` [Hz] (the worst channel), or None.
+def stability_problem(ctrl: str, params: Any, rate: float, output: str) -> str | None:
+    """Why ``ctrl`` with ``params`` is unstable at ``rate`` [Hz] (the worst channel), or None.
     With ``output`` attitude the φ/θ/ψ laws run on the vehicle and are not checked."""
-    gains = discrete_loop_gains(ctrl, preset, rate)
+    gains = discrete_loop_gains(ctrl, params, rate)
     if gains is None:
         return None
     channels = range(3) if output == "attitude" else range(6)
@@ -405,18 +411,24 @@ def stability_problem(ctrl: str, preset: str, rate: float, output: str) -> str |
         return None
     from quadlink.control.params import CHANNELS
 
+    name = params if isinstance(params, str) else getattr(params, "name", "params")
     return (
-        f"preset {preset!r} with {ctrl} is unstable at {rate:g} Hz: T·(μ + k/ε) = {gains[worst]:.3g} "
+        f"preset {name!r} with {ctrl} is unstable at {rate:g} Hz: T·(μ + k/ε) = {gains[worst]:.3g} "
         f"on channel {CHANNELS[worst]} (must be < 2, docs/thesis.md)"
     )
 
 
+def _params_choice(cfg: FlyConfig) -> Any:
+    """What the controller is built from: the ``--params`` file, else the ``--preset`` name."""
+    return cfg.params if cfg.params is not None else cfg.preset
+
+
 def _check_discrete_stability(cfg: FlyConfig) -> None:
-    if cfg.allow_unstable or cfg.params is not None:
+    if cfg.allow_unstable:
         return
-    problem = stability_problem(cfg.ctrl, cfg.preset, cfg.rate, cfg.output)
+    problem = stability_problem(cfg.ctrl, _params_choice(cfg), cfg.rate, cfg.output)
     if problem is not None:
-        advice = "a higher --rate" if cfg.preset == "digital" else "--preset digital"
+        advice = "a higher --rate" if cfg.preset == "digital" or cfg.params else "--preset digital"
         raise FlightError(f"{problem}; use {advice}, or --allow-unstable to fly it anyway")
 
 
@@ -665,8 +677,9 @@ class Flight:
             self.say(f"warning: this computer kept up with {loop_rate:.1f} Hz of {rate:.1f} Hz telemetry")
         if rate >= RATE_GATE * cfg.rate:
             return
-        problem = stability_problem(cfg.ctrl, cfg.preset, rate, cfg.output) if rate > 0 else "no telemetry"
-        bounded = discrete_loop_gains(cfg.ctrl, cfg.preset, max(rate, 1.0)) is not None
+        choice = _params_choice(cfg)
+        problem = stability_problem(cfg.ctrl, choice, rate, cfg.output) if rate > 0 else "no telemetry"
+        bounded = discrete_loop_gains(cfg.ctrl, choice, max(rate, 1.0)) is not None
         if rate > 0 and bounded and problem is None:
             self.say(
                 f"warning: telemetry arrives at {rate:.1f} Hz, below {RATE_GATE:g} × --rate {cfg.rate:g} Hz; "
