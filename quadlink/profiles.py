@@ -170,13 +170,7 @@ class AutopilotProfile:
             self._confirm(ctx, lambda: ctx.monitor.custom_mode == want, f"the switch to {spec.name}")
 
     def arm(self, ctx: Context) -> None:
-        since = time.monotonic()
-        try:
-            ctx.services.arm(True, tick=ctx.tick)
-        except CommandFailedError as exc:
-            texts = ctx.monitor.recent_texts(since, max_severity=mavlink.MAV_SEVERITY_WARNING)
-            said = f"; vehicle says {texts[-1]!r}" if texts else ""
-            raise GateRefusedError(f"arming refused ({exc}){said}") from None
+        ctx.services.arm(True, tick=ctx.tick)
         self._confirm(ctx, lambda: ctx.monitor.armed, "arming")
 
     def _confirm(self, ctx: Context, ok: Callable[[], bool], what: str) -> None:
@@ -195,7 +189,9 @@ class AutopilotProfile:
                 conn.receive(min(left, 0.05))
 
     def start(self, ctx: Context) -> None:
-        """Arm and switch to the offboard mode, in this family's order, each confirmed by HEARTBEAT."""
+        """Arm and switch to the offboard mode, in this family's order, each confirmed by HEARTBEAT;
+        a refusal quotes the vehicle's reason (its latest warning STATUSTEXT, e.g. "PreArm: ...")."""
+        since = time.monotonic()
         try:
             if self.arm_first:
                 self.arm(ctx)
@@ -204,7 +200,10 @@ class AutopilotProfile:
                 self.set_mode(ctx, self.offboard)
                 self.arm(ctx)
         except CommandFailedError as exc:
-            raise GateRefusedError(str(exc)) from None
+            ctx.services.conn.receive(0.05)  # the reason may follow the acknowledgement
+            texts = ctx.monitor.recent_texts(since, max_severity=mavlink.MAV_SEVERITY_WARNING)
+            said = f"; vehicle says {texts[-1]!r}" if texts else ""
+            raise GateRefusedError(f"{exc}{said}") from None
 
     def land_now(self, ctx: Context, **kw: Any) -> None:
         """Hand over to the vehicle's LAND (acknowledged; the flight watches the HEARTBEAT)."""
