@@ -228,7 +228,11 @@ def test_lockstep_flight_is_deterministic_even_through_a_garbage_storm(tmp_path)
     za, zb = np.load(tmp_path / "a" / "flight.npz"), np.load(tmp_path / "b" / "flight.npz")
     assert sorted(za.files) == sorted(zb.files)
     for k in za.files:
-        np.testing.assert_array_equal(za[k], zb[k], err_msg=k)
+        if k != "meta_json":  # the meta names the ports, the wall-clock speed and what was dropped
+            np.testing.assert_array_equal(za[k], zb[k], err_msg=k)
+    ma, mb = json.loads(str(za["meta_json"])), json.loads(str(zb["meta_json"]))
+    assert ma["outcome"] == mb["outcome"] and ma["t0"] == mb["t0"]
+    assert mb["link_stats"]["bad_crc"] > 100 and 7 in mb["link_stats"]["other_systems"]
     assert a.cycles == b.cycles
 
 
