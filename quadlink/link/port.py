@@ -105,6 +105,13 @@ class MavlinkPort:
         self._seen_ms = 0
         self._last_msg: Any = None
         self._sent_since_observe = False
+        # One message object per setpoint type, refilled each step (no per-step object; the packed
+        # bytes are pymavlink's own pack()).
+        mav, ts, tc = conn.mav, conn.target_system, conn.target_component
+        self._act_msg = mav.set_actuator_control_target_encode(0, 0, ts, tc, [0.0] * 8)
+        self._att_msg = mav.set_attitude_target_encode(
+            0, ts, tc, ATTITUDE_IGNORE_RATES, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 0.0
+        )
         conn.subscribe(mavlink.MAVLINK_MSG_ID_ATTITUDE, self._on_attitude)
         conn.subscribe(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, self._on_position)
 
@@ -220,55 +227,50 @@ class MavlinkPort:
         self._last_msg = msg
         self._sent_since_observe = True
 
+    def _actuator(self, controls: list[float]) -> None:
+        m = self._act_msg
+        m.time_usec = self._stamp_ms() * 1000
+        m.controls = controls
+        self._send(m)
+
+    def _attitude(self, q: tuple[float, float, float, float], thrust: float) -> None:
+        m = self._att_msg
+        m.time_boot_ms = self._stamp_ms()
+        m.q = q
+        m.thrust = thrust
+        self._send(m)
+
     def actuate(self, out: Any) -> None:
         """Send one setpoint for ``out`` (a ``quadlink.control.api.ControlOutput``: ``u`` in actuator
         mode, ``attitude`` in attitude mode; a missing one is a programming error → ValueError)."""
-        mav = self.conn.mav
-        ts, tc = self.conn.target_system, self.conn.target_component
-        ms = self._stamp_ms()
         if self.output == "actuator":
             assert self.scales is not None
             if out.u is None:
                 raise ValueError("--output actuator needs a controller that gives U1..U4")
-            msg = mav.set_actuator_control_target_encode(
-                ms * 1000, 0, ts, tc, actuator_controls(out.u, self.scales)
-            )
+            self._actuator(actuator_controls(out.u, self.scales))
         else:
             a = out.attitude
             if a is None:
                 raise ValueError("--output attitude needs a controller that gives an attitude command")
-            q, thrust = attitude_setpoint(
-                a.roll, a.pitch, self.anchor.yaw_to_model(a.yaw), float(a.thrust), self.model.max_thrust
-            )
-            msg = mav.set_attitude_target_encode(ms, ts, tc, ATTITUDE_IGNORE_RATES, q, 0.0, 0.0, 0.0, thrust)
-        self._send(msg)
+            yaw = self.anchor.yaw_to_model(a.yaw)
+            self._attitude(*attitude_setpoint(a.roll, a.pitch, yaw, float(a.thrust), self.model.max_thrust))
 
     def actuate_idle(self) -> None:
         """Zero thrust and torque (actuator), or level attitude at zero thrust (attitude): the
         pre-stream on the ground."""
-        mav = self.conn.mav
-        ts, tc = self.conn.target_system, self.conn.target_component
-        ms = self._stamp_ms()
         if self.output == "actuator":
-            msg = mav.set_actuator_control_target_encode(ms * 1000, 0, ts, tc, [0.0] * 8)
+            self._actuator([0.0] * 8)
         else:
-            q, _ = attitude_setpoint(0.0, 0.0, self._current_yaw(), 0.0, self.model.max_thrust)
-            msg = mav.set_attitude_target_encode(ms, ts, tc, ATTITUDE_IGNORE_RATES, q, 0.0, 0.0, 0.0, 0.0)
-        self._send(msg)
+            self._attitude(
+                attitude_setpoint(0.0, 0.0, self._current_yaw(), 0.0, self.model.max_thrust)[0], 0.0
+            )
 
     def actuate_hold(self) -> None:
         """Level attitude at the current heading and hover thrust, as SET_ATTITUDE_TARGET in either
         output mode: the safe keep-alive while the vehicle's own LAND flies it (if anyone switched
         the vehicle back to offboard, its own attitude loop would hold it level, not raw torques)."""
-        mav = self.conn.mav
-        ts, tc = self.conn.target_system, self.conn.target_component
-        q, thrust = attitude_setpoint(
-            0.0, 0.0, self._current_yaw(), self.model.hover_thrust, self.model.max_thrust
-        )
-        msg = mav.set_attitude_target_encode(
-            self._stamp_ms(), ts, tc, ATTITUDE_IGNORE_RATES, q, 0.0, 0.0, 0.0, thrust
-        )
-        self._send(msg)
+        m = self.model
+        self._attitude(*attitude_setpoint(0.0, 0.0, self._current_yaw(), m.hover_thrust, m.max_thrust))
 
     def _current_yaw(self) -> float:
         return float(self.last_state[10]) if self.last_state is not None else 0.0
