@@ -104,7 +104,6 @@ class MavlinkPort:
         self._obs_ms = -1
         self._seen_ms = 0
         self._last_msg: Any = None
-        self._sent_since_observe = False
         # One message object per setpoint type, refilled each step (no per-step object; the packed
         # bytes are pymavlink's own pack()).
         mav, ts, tc = conn.mav, conn.target_system, conn.target_component
@@ -163,12 +162,6 @@ class MavlinkPort:
             and p.time_boot_ms > self._obs_ms
         )
 
-    def poll(self, timeout: float) -> bool:
-        """Receive for up to ``timeout`` [s]; True if a fresh pair is ready."""
-        if not self._fresh():
-            self.conn.receive(timeout)
-        return self._fresh()
-
     def observe(self) -> Observation:
         """Wait for a fresh ATTITUDE + LOCAL_POSITION_NED pair → model state (anchor frame) and time.
 
@@ -209,7 +202,6 @@ class MavlinkPort:
             )
         )
         self._obs_ms = ms
-        self._sent_since_observe = False
         self.vehicle_time = ms / 1000.0
         self.last_state = state
         self.cycles += 1
@@ -225,7 +217,6 @@ class MavlinkPort:
     def _send(self, msg: Any) -> None:
         self.conn.send(msg)
         self._last_msg = msg
-        self._sent_since_observe = True
 
     def _actuator(self, controls: list[float]) -> None:
         m = self._act_msg
