@@ -292,7 +292,7 @@ def _check_config(cfg: FlyConfig, profile: AutopilotProfile) -> None:
             raise FlightError(f"--{name.replace('_', '-')} must be > 0 s, got {v:g}")
     if cfg.output not in profile.outputs:
         raise FlightError(f"--autopilot {cfg.autopilot} accepts --output {' or '.join(profile.outputs)} only")
-    if cfg.lockstep and profile.name != "sim":
+    if cfg.lockstep and not profile.lockstep_capable:
         raise FlightError(f"--lockstep is for sim-vehicle only, not --autopilot {cfg.autopilot}")
     if cfg.anchor not in (None, *link.anchor.ANCHORS):
         raise FlightError(f"--anchor must be start or origin, got {cfg.anchor!r}")

@@ -108,6 +108,8 @@ class AutopilotProfile:
     hold: ModeSpec
     #: Arm before switching to the offboard mode (else: switch, then arm).
     arm_first = False
+    #: The family can run in lockstep (a simulator that steps once per setpoint).
+    lockstep_capable = False
 
     # ------------------------------------------------------------------ modes
     def custom_mode(self, spec: ModeSpec) -> int:
@@ -232,6 +234,7 @@ class SimProfile(AutopilotProfile):
     name = "sim"
     outputs = ("actuator", "attitude")
     default_anchor = "origin"
+    lockstep_capable = True
     offboard = _sim_mode("OFFBOARD")
     land = _sim_mode("LAND")
     hold = _sim_mode("STANDBY")
