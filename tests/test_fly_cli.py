@@ -42,6 +42,38 @@ def test_bad_flags_are_usage_errors(capsys, argv, needle):
     assert rc == 2 and needle in err and "Traceback" not in err
 
 
+@pytest.mark.parametrize(
+    ("argv", "code", "needle"),
+    [
+        (["fly", "--connect", "udp:1.2.3.4:5"], 2, "--connect: say udpin: (listen) or udpout:"),
+        (["fly", "--connect", "/dev/ttyS0"], 2, "serial link needs DEVICE:BAUD"),
+        (["fly", "--connect", "udpin:127.0.0.1:5", "--udp", "6"], 2, "give either --connect or --udp"),
+        (["fly", "--geofence", "1,2,3"], 2, "expected six finite numbers"),
+        (["fly", "--max-tilt", "-3"], 2, "must be a number >= 0"),
+        (["fly", "--max-tilt", "200"], 2, "max_tilt must be below 180 deg"),
+        (["fly", "--geofence", "1,0,0,1,0,1"], 2, "fence minima must be below the maxima"),
+        (["fly", "--autopilot", "px4", "--output", "attitude", "--lockstep"], 2, "--lockstep is for sim"),
+        (["fly", "--anchor", "there"], 2, "invalid choice: 'there'"),
+    ],
+)
+def test_link_and_envelope_flags(capsys, argv, code, needle):
+    rc, _, err = run_cli(capsys, *argv, "--timeout", "0.2")
+    assert rc == code and needle in err and "Traceback" not in err, err
+
+
+def test_version(capsys):
+    from quadlink import __version__
+
+    rc, out, _ = run_cli(capsys, "--version")
+    assert rc == 0 and out.strip() == f"quadlink {__version__}"
+
+
+def test_listening_on_all_interfaces_without_signing_is_loud(capsys):
+    port = free_port()
+    rc, _, err = run_cli(capsys, "fly", "--udp", str(port), "--timeout", "0.2")
+    assert rc == 3 and "LISTENING ON ALL INTERFACES (udpin:0.0.0.0:" in err
+
+
 def test_missing_vehicle_file(capsys, tmp_path):
     rc, _, err = run_cli(capsys, "fly", "--vehicle", str(tmp_path / "nope.toml"), "--timeout", "0.2")
     assert rc == 2 and "vehicle file not found" in err
