@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from test_fly_link import FakeVehicle
+from test_fly_support import needs
 from vehicle_proc import REPO, Link, free_udp_port, start_vehicle, stop_vehicle
 
 from quadlink.fly import FlyConfig, FlyResult, fly
@@ -134,6 +135,8 @@ def asmc_flight(long_flights) -> FlyResult:
     return long_flights["asmc-none"]
 
 
+# One step per setpoint even when this loaded machine stalls long enough for a resend (C3.3).
+@needs("lockstep_owner")
 def test_asmc_actuator_lockstep_tracks_and_logs(asmc_flight):
     rec = asmc_flight.record
     assert len(rec) == round(DURATION * 250)
@@ -215,6 +218,8 @@ def test_asmc_attitude_output_uses_the_vehicle_inner_loop(long_flights):
     assert "U2" in res.table and "n/a" in res.table and "vehicle's inner loop" in res.table
 
 
+# One step per setpoint even when this loaded machine stalls long enough for a resend (C3.3).
+@needs("lockstep_owner")
 def test_lockstep_flight_is_deterministic_even_through_a_garbage_storm(tmp_path):
     """Two lockstep flights give the same log, bit for bit — the second one while the companion's
     port is flooded with garbage and with another system's (NaN) telemetry, all of it dropped."""
@@ -236,6 +241,8 @@ def test_lockstep_flight_is_deterministic_even_through_a_garbage_storm(tmp_path)
     assert a.cycles == b.cycles
 
 
+# One step per setpoint even when this loaded machine stalls long enough for a resend (C3.3).
+@needs("lockstep_owner")
 def test_mavlink_flight_agrees_with_in_process_run(asmc_flight):
     """Same scenario in one process (gains.inprocess.simulate, same physics step, same control period).
 
