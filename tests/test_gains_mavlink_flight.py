@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from test_fly_integration import BOUNDS
+from test_fly_support import has
 from vehicle_proc import REPO, start_vehicle, stop_vehicle
 
 from quadlink.control.networks import CONTROLLERS, load_networks, load_online_rbf_gains
@@ -118,7 +119,10 @@ def _gain_bounds(ctrl: str) -> tuple[np.ndarray, np.ndarray]:
 @pytest.mark.parametrize("ctrl", NN_CTRLS)
 def test_network_controller_flies_stably_with_gains_in_bounds(flights, ctrl: str, disturbance: str) -> None:
     rec = flights[(ctrl, disturbance)]
-    assert len(rec) == round(DURATION * 250)
+    if has(
+        "lockstep_owner"
+    ):  # one step per setpoint, resends included (C3.3); the old vehicle steps on a resend
+        assert len(rec) == round(DURATION * 250)
     assert np.isfinite(rec.state).all() and np.isfinite(rec.u).all()
     err = np.abs(tracking_errors(rec)[rec.t >= 3.0]).max(axis=0)
     assert np.all(err <= BOUNDS[disturbance]), f"max errors {err.round(4)} > {BOUNDS[disturbance]}"
