@@ -119,9 +119,8 @@ def _gain_bounds(ctrl: str) -> tuple[np.ndarray, np.ndarray]:
 @pytest.mark.parametrize("ctrl", NN_CTRLS)
 def test_network_controller_flies_stably_with_gains_in_bounds(flights, ctrl: str, disturbance: str) -> None:
     rec = flights[(ctrl, disturbance)]
-    if has(
-        "lockstep_owner"
-    ):  # one step per setpoint, resends included (C3.3); the old vehicle steps on a resend
+    # One step per setpoint, resends included (C3.3); the vehicle before C3 steps on a resend too.
+    if has("lockstep_owner"):
         assert len(rec) == round(DURATION * 250)
     assert np.isfinite(rec.state).all() and np.isfinite(rec.u).all()
     err = np.abs(tracking_errors(rec)[rec.t >= 3.0]).max(axis=0)
