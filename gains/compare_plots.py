@@ -6,8 +6,9 @@
 * ``<scenario>_path3d.png``    the 3-D helix;
 * ``<scenario>_gains.png``     the six modulation gains k_x ... k_ψ over time.
 
-The layouts are ``quadlink.plots``' (the ones ``quadlink fly --log`` draws), fed with the traces a
-sweep worker returns (seed 0 of each controller); model frame NWU, z up, as the thesis plots.
+The layouts are ``quadlink.plots``' (the ones ``quadlink fly --log`` draws; matplotlib's object API,
+no pyplot), fed with the traces a sweep worker returns (seed 0 of each controller at its level 1,
+the true state); model frame NWU, z up, as the thesis plots.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from gains.compare_tables import LABELS
+from gains.compare_claims import LABELS
 from gains.sweep import RunResult
 from quadlink import plots
 
@@ -38,9 +39,13 @@ class _TraceRecord:
 
 
 def plot_errors(recs: dict[str, _TraceRecord], path: Path) -> Path:
-    """e_x, e_y, e_z [m] and e_ψ [rad] (actual − reference) of every controller against time."""
-    plt = plots._pyplot()
-    fig, axes = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
+    """e_x, e_y, e_z [m] and e_ψ [rad] (true state − reference) of every controller against time."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(9, 10))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(4, 1, sharex=True)
     cols = [(0, 0, "e_x [m]"), (2, 1, "e_y [m]"), (4, 2, "e_z [m]"), (10, 9, "e_ψ [rad]")]
     styles = ("k-", "b-", "g-", "m-", "c-", "y-")
     for ax, (si, ri, label) in zip(axes, cols, strict=True):
@@ -56,23 +61,32 @@ def plot_errors(recs: dict[str, _TraceRecord], path: Path) -> Path:
     first = next(iter(recs.values()))
     fig.suptitle(f"Tracking errors — {first.meta['traj']}")
     fig.tight_layout()
-    return plots._save(fig, plt, path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    return path
+
+
+def _name(r: RunResult) -> str:
+    v = r.spec.variant
+    return LABELS.get(v.family, v.family) + (f" [{v.tag}]" if v.tag else "")
 
 
 def plot_scenario(scenario: str, results: list[RunResult], out_dir: Path) -> list[Path]:
     """All figures of one scenario from the results that carry traces; returns the files written."""
     recs = {
-        LABELS.get(r.spec.controller, r.spec.controller): _TraceRecord(r.traces, f"scenario {scenario}")
+        _name(r): _TraceRecord(r.traces, f"scenario {scenario}")
         for r in results
         if r.traces is not None and len(r.traces["t"]) > 1
     }
     if not recs:
         return []
     d = Path(out_dir)
-    return [
+    d.mkdir(parents=True, exist_ok=True)
+    files = [
         plots.plot_tracking(recs, d / f"{scenario}_tracking.png"),
         plot_errors(recs, d / f"{scenario}_errors.png"),
         plots.plot_inputs(recs, d / f"{scenario}_inputs.png"),
         plots.plot_path3d(recs, d / f"{scenario}_path3d.png"),
-        plots.plot_gains(recs, d / f"{scenario}_gains.png"),
+        plots.plot_gains(recs, d / f"{scenario}_gains.png"),  # None when no record has gains
     ]
+    return [Path(f) for f in files if f is not None]
