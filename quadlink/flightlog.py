@@ -7,7 +7,10 @@ Files in DIR:
 * ``flight.tlog``  every MAVLink message in and out (written live by the session; read it with
   ``mavlogdump.py flight.tlog``);
 * ``metrics.txt``  the metric table (:mod:`quadlink.metrics`), also printed at the end of a flight;
-  ``metrics.json`` the same numbers, machine-readable;
+  ``metrics.json`` the same numbers, machine-readable, with the flight's ``"outcome"``
+  (``{"status": "complete" | "failed" | "refused" | "aborted" | "interrupted" | "terminated",
+  "cause": ..., "exit_code": ...}``): anything but "complete" is not data (a crash, a forced
+  disarm, an abort); the same dict is in the npz meta;
 * ``tracking.png``, ``path3d.png``, ``inputs.png``, ``gains.png`` (:mod:`quadlink.plots`) when
   matplotlib is installed.
 """
@@ -19,7 +22,8 @@ import json
 from pathlib import Path
 from typing import Any
 
-from quadlink import metrics, plots
+from quadlink import metrics
+from quadlink import plots as figures
 
 
 def metrics_table(rec: Any) -> tuple[str, dict[str, Any]]:
@@ -30,9 +34,10 @@ def metrics_table(rec: Any) -> tuple[str, dict[str, Any]]:
 
 
 def write_flight_log(
-    rec: Any, log_dir: str | Path | None, meta: dict[str, Any] | None = None
+    rec: Any, log_dir: str | Path | None, meta: dict[str, Any] | None = None, plots: bool = True
 ) -> tuple[str, list[Path]]:
-    """Write the log of ``rec`` into ``log_dir`` (None → only compute the table).
+    """Write the log of ``rec`` into ``log_dir`` (None → only compute the table); the PNGs only if
+    ``plots`` and matplotlib is installed.
 
     ``meta`` is merged into ``rec.meta`` first.  Returns (metric table text, files written).
     """
@@ -49,8 +54,9 @@ def write_flight_log(
     if (d / "flight.tlog").exists():
         files.append(d / "flight.tlog")
     (d / "metrics.txt").write_text(table + "\n")
-    (d / "metrics.json").write_text(json.dumps({"meta": rec.meta, "metrics": numbers}, indent=2, default=str))
+    doc = {"outcome": rec.meta.get("outcome"), "meta": rec.meta, "metrics": numbers}
+    (d / "metrics.json").write_text(json.dumps(doc, indent=2, default=str))
     files += [d / "metrics.txt", d / "metrics.json"]
-    if plots.matplotlib_available():
-        files += plots.plot_flight(rec, d)
+    if plots and figures.matplotlib_available():
+        files += figures.plot_flight(rec, d)
     return table, files

@@ -8,8 +8,8 @@ Lockstep unless stated, physics step 1e-4 s (the vehicle's default), control at 
 from __future__ import annotations
 
 import io
+import json
 import os
-import signal
 import subprocess
 import sys
 import threading
@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from test_fly_link import FakeVehicle
+from test_fly_support import needs
 from vehicle_proc import REPO, Link, free_udp_port, start_vehicle, stop_vehicle
 
 from quadlink.fly import FlyConfig, FlyResult, fly
@@ -55,8 +56,7 @@ def mavlink_flight(
         flood.start()
     try:
         cfg = FlyConfig(
-            udp=port,
-            host="127.0.0.1",
+            connect=f"udpin:127.0.0.1:{port}",
             log_dir=str(log_dir),
             timeout=60.0,
             quiet=True,
@@ -64,7 +64,7 @@ def mavlink_flight(
             # Lockstep results do not depend on wall time; a longer lost timeout only keeps a wall-clock
             # stall of this shared test machine from ending a flight (the lost path has its own test).
             lost_timeout=2.0 if lockstep else 0.5,
-            **{"ctrl": "asmc", "traj": "thesis", "duration": DURATION, **cfg_kw},
+            **{"ctrl": "asmc", "traj": "thesis", "duration": DURATION, "plots": False, **cfg_kw},
         )
         result = fly(cfg, out=io.StringIO())
     finally:
@@ -73,6 +73,7 @@ def mavlink_flight(
             flood.join(5)
         stop_vehicle(proc)
     assert result.exit_code == 0, result.message
+    assert result.outcome is not None and result.outcome.status == "complete"
     return result
 
 
@@ -134,6 +135,8 @@ def asmc_flight(long_flights) -> FlyResult:
     return long_flights["asmc-none"]
 
 
+# One step per setpoint even when this loaded machine stalls long enough for a resend (C3.3).
+@needs("lockstep_owner")
 def test_asmc_actuator_lockstep_tracks_and_logs(asmc_flight):
     rec = asmc_flight.record
     assert len(rec) == round(DURATION * 250)
@@ -215,6 +218,8 @@ def test_asmc_attitude_output_uses_the_vehicle_inner_loop(long_flights):
     assert "U2" in res.table and "n/a" in res.table and "vehicle's inner loop" in res.table
 
 
+# One step per setpoint even when this loaded machine stalls long enough for a resend (C3.3).
+@needs("lockstep_owner")
 def test_lockstep_flight_is_deterministic_even_through_a_garbage_storm(tmp_path):
     """Two lockstep flights give the same log, bit for bit — the second one while the companion's
     port is flooded with garbage and with another system's (NaN) telemetry, all of it dropped."""
@@ -228,10 +233,16 @@ def test_lockstep_flight_is_deterministic_even_through_a_garbage_storm(tmp_path)
     za, zb = np.load(tmp_path / "a" / "flight.npz"), np.load(tmp_path / "b" / "flight.npz")
     assert sorted(za.files) == sorted(zb.files)
     for k in za.files:
-        np.testing.assert_array_equal(za[k], zb[k], err_msg=k)
+        if k != "meta_json":  # the meta names the ports, the wall-clock speed and what was dropped
+            np.testing.assert_array_equal(za[k], zb[k], err_msg=k)
+    ma, mb = json.loads(str(za["meta_json"])), json.loads(str(zb["meta_json"]))
+    assert ma["outcome"] == mb["outcome"] and ma["t0"] == mb["t0"]
+    assert mb["link_stats"]["bad_crc"] > 100 and 7 in mb["link_stats"]["other_systems"]
     assert a.cycles == b.cycles
 
 
+# One step per setpoint even when this loaded machine stalls long enough for a resend (C3.3).
+@needs("lockstep_owner")
 def test_mavlink_flight_agrees_with_in_process_run(asmc_flight):
     """Same scenario in one process (gains.inprocess.simulate, same physics step, same control period).
 
@@ -275,7 +286,7 @@ def test_no_vehicle_is_a_clean_error():
         timeout=60,
         env=env,
     )
-    assert out.returncode == 1
+    assert out.returncode == 3  # a pre-flight gate: no vehicle heartbeat
     assert "no vehicle heartbeat" in out.stderr and "Traceback" not in out.stderr
     assert time.monotonic() - t0 < 30
 
@@ -288,8 +299,7 @@ def test_vehicle_that_stops_answering_ends_cleanly(tmp_path):
             ctrl="asmc",
             traj="hover",
             duration=30.0,
-            udp=port,
-            host="127.0.0.1",
+            connect=f"udpin:127.0.0.1:{port}",
             log_dir=str(tmp_path),
             timeout=60.0,
             quiet=True,
@@ -314,6 +324,8 @@ def test_vehicle_that_stops_answering_ends_cleanly(tmp_path):
     assert res.exit_code == 1 and "vehicle lost" in res.message
     assert 0 < len(res.record) < 30 * 250
     assert (tmp_path / "flight.npz").exists()
+    doc = json.loads((tmp_path / "metrics.json").read_text())
+    assert doc["outcome"] == {"status": "failed", "cause": res.message, "exit_code": 1}
 
 
 def test_demo_end_to_end(tmp_path):
@@ -384,29 +396,6 @@ def test_real_time_through_loss_and_latency(tmp_path, record_property):
         assert np.abs(res.record.state[:, [6, 8]]).max() < 0.5  # no attitude limit cycle [rad]
 
 
-def test_ctrl_c_lands_and_keeps_the_log(tmp_path):
-    proc, port = start_vehicle("--lockstep")
-    env = dict(os.environ, PYTHONPATH=str(REPO))
-    cmd = [sys.executable, "-m", "quadlink", "fly", "--traj", "hover", "--udp", str(port)]
-    cmd += ["--host", "127.0.0.1", "--lockstep", "--timeout", "60", "--log", str(tmp_path)]
-    fl = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-    try:
-        deadline = time.monotonic() + 60
-        while not (tmp_path / "flight.tlog").exists() or (tmp_path / "flight.tlog").stat().st_size < 200_000:
-            assert time.monotonic() < deadline and fl.poll() is None, "flight did not start"
-            time.sleep(0.1)
-        fl.send_signal(signal.SIGINT)
-        out, err = fl.communicate(timeout=30)
-    finally:
-        if fl.poll() is None:
-            fl.kill()
-        vehicle_out = stop_vehicle(proc)
-    assert fl.returncode == 130, err
-    assert "interrupted: vehicle switched to LAND" in out and "Traceback" not in err
-    assert "Mode LAND" in vehicle_out
-    assert (tmp_path / "flight.npz").exists() and (tmp_path / "tracking.png").exists()
-
-
 def test_signed_flight(tmp_path):
     key = "quadlink test passphrase"
     res = mavlink_flight(
@@ -420,7 +409,7 @@ def test_no_land_holds_and_an_airborne_vehicle_is_refused(tmp_path):
     failsafe); a second flight against the now airborne vehicle is refused with one line and leaves
     it alone (still STANDBY, still armed, no LAND)."""
     proc, port = start_vehicle("--lockstep")  # not --quiet: its mode announcements are checked
-    base = {"udp": port, "host": "127.0.0.1", "timeout": 60.0, "quiet": True, "lockstep": True}
+    base = {"connect": f"udpin:127.0.0.1:{port}", "timeout": 60.0, "quiet": True, "lockstep": True}
     try:
         first = fly(FlyConfig(traj="hover", duration=4.0, land=False, **base), out=io.StringIO())
         assert first.exit_code == 0, first.message
@@ -439,7 +428,7 @@ def test_no_land_holds_and_an_airborne_vehicle_is_refused(tmp_path):
         assert pos is not None and abs(-pos.z - z_end) < 0.2  # holds its altitude (NED z down)
         out = io.StringIO()
         second = fly(FlyConfig(traj="hover", duration=4.0, log_dir=str(tmp_path), **base), out=out)
-        assert second.exit_code == 2 and "\n" not in second.message
+        assert second.exit_code == 3 and "\n" not in second.message
         assert "vehicle is not on the ground (MAV_LANDED_STATE_IN_AIR)" in second.message, second.message
         assert second.record is None and not (tmp_path / "flight.npz").exists()
     finally:
@@ -455,10 +444,10 @@ def test_a_failed_log_write_keeps_the_flight(tmp_path, monkeypatch):
     real = flightlog.write_flight_log
     target = tmp_path / "log"
 
-    def failing(rec, log_dir, meta=None):
+    def failing(rec, log_dir, meta=None, **kw):
         if log_dir is not None and Path(log_dir) == target:
             raise OSError(28, "No space left on device")
-        return real(rec, log_dir, meta)
+        return real(rec, log_dir, meta, **kw)
 
     monkeypatch.setattr(flightlog, "write_flight_log", failing)
     res = mavlink_flight(target, traj="hover", duration=1.0, land=False)

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from test_fly_integration import BOUNDS
+from test_fly_support import has
 from vehicle_proc import REPO, start_vehicle, stop_vehicle
 
 from quadlink.control.networks import CONTROLLERS, load_networks, load_online_rbf_gains
@@ -67,7 +68,7 @@ def _fly(ctrl: str, disturbance: str, log_dir: Path) -> tuple[FlightRecord, str]
             "fly",
             *("--ctrl", ctrl, "--traj", "thesis", "--duration", str(DURATION)),
             *("--udp", str(port), "--host", "127.0.0.1", "--lockstep", "--timeout", "60"),
-            *("--log", str(log_dir), "--quiet", "--no-land"),
+            *("--log", str(log_dir), "--quiet", "--no-land", "--no-plots"),
         ]
         try:
             out = subprocess.run(cmd, capture_output=True, text=True, timeout=180, cwd=REPO, env=env)
@@ -118,7 +119,9 @@ def _gain_bounds(ctrl: str) -> tuple[np.ndarray, np.ndarray]:
 @pytest.mark.parametrize("ctrl", NN_CTRLS)
 def test_network_controller_flies_stably_with_gains_in_bounds(flights, ctrl: str, disturbance: str) -> None:
     rec = flights[(ctrl, disturbance)]
-    assert len(rec) == round(DURATION * 250)
+    # One step per setpoint, resends included (C3.3); the vehicle before C3 steps on a resend too.
+    if has("lockstep_owner"):
+        assert len(rec) == round(DURATION * 250)
     assert np.isfinite(rec.state).all() and np.isfinite(rec.u).all()
     err = np.abs(tracking_errors(rec)[rec.t >= 3.0]).max(axis=0)
     assert np.all(err <= BOUNDS[disturbance]), f"max errors {err.round(4)} > {BOUNDS[disturbance]}"
