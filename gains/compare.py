@@ -201,7 +201,7 @@ def scenario_markdown(name: str, cells: dict[str, tables.Cell], n_seeds: int) ->
 
 def _disturbance_table(results: list[RunResult], preset: str) -> str:
     """Scenario | max |Δ_i| / k_SMC,i per channel (worst seed), from the recorded disturbance."""
-    k = get_preset(preset).k_smc
+    k = get_preset(preset).smc.k
     chans = ("x", "y", "z", "φ", "θ", "ψ")
     worst: dict[str, list[float]] = {}
     for r in results:

@@ -206,9 +206,12 @@ def channel_law(cfg: DataConfig) -> list[dict[str, float]]:
 
     p = get_preset(cfg.preset)
     if cfg.law != "tracking":
-        t = p.thesis_law
+        t = p.asmc.thesis
         return [{"k_min": t.eta, "k_max": float("inf"), "zeta1": t.zeta1, "zeta2": t.zeta2}] * 6
-    return [asdict(lp) for lp in p.tracking_law]
+    q = p.asmc.tracking
+    return [
+        {"k_min": q.k_min[i], "k_max": q.k_max[i], "zeta1": q.zeta1[i], "zeta2": q.zeta2[i]} for i in range(6)
+    ]
 
 
 def generate(cfg: DataConfig, progress: bool = True) -> Dataset:

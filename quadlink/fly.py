@@ -203,14 +203,10 @@ def discrete_loop_gains(ctrl: str, preset: str, rate: float) -> list[float] | No
     A sampled boundary-layer SMC channel is stable only if this is < 2
     (:func:`quadlink.control.params.discrete_pole_products`, docs/thesis.md).
     """
-    from quadlink.control.params import discrete_pole_products, get_preset
+    from quadlink.control.params import resolve_params
+    from quadlink.control.stability import discrete_loop_gains as loop_gains
 
-    p = get_preset(preset)
-    if ctrl == "smc":
-        return discrete_pole_products(p.smc, p.k_smc, 1.0 / rate)
-    if ctrl == "asmc" and p.default_law == "tracking":
-        return discrete_pole_products(p.asmc, tuple(q.k_max for q in p.tracking_law), 1.0 / rate)
-    return None
+    return loop_gains(ctrl, resolve_params(preset), rate)
 
 
 def _check_discrete_stability(cfg: FlyConfig) -> None:

@@ -1,17 +1,23 @@
 """Nominal vehicle model used by the control laws (Table 4.1, Eq. 3.19, 3.23, 3.39).
 
 The controller never reads the simulator's true parameters: it gets these nominal values from the
-defaults (Table 4.1) or from ``--vehicle FILE`` (TOML, keys as the field names below).
+defaults (Table 4.1) or from the ``[airframe]`` table of ``--vehicle FILE`` (an airframe file,
+``examples/airframes/*.toml``; keys as the field names below).
 """
 
 from __future__ import annotations
 
 import math
-import tomllib
-from dataclasses import dataclass, fields, replace
+from collections.abc import Sequence
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
+
+from quadlink._toml import read_toml
+
+#: Tables of an airframe file that only the simulator reads (contract: examples/airframes/*.toml).
+IGNORED_TABLES: tuple[str, ...] = ("truth", "sim")
 
 
 class ModelFileError(ValueError):
@@ -37,11 +43,14 @@ class NominalModel:
     d: float = 7.15e-7
     l: float = 0.26
     omega_max: float = 0.0  # 0 → default: full thrust = 2 × hover thrust
+    _alloc_inv: tuple[tuple[float, ...], ...] = field(init=False, repr=False, compare=False, default=())
 
     def __post_init__(self) -> None:
         for f in fields(self):
+            if not f.init:
+                continue
             v = getattr(self, f.name)
-            if not isinstance(v, (int, float)) or not math.isfinite(v):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ModelFileError(f"vehicle parameter {f.name} must be a finite number, got {v!r}")
             if f.name != "omega_max" and v <= 0:
                 raise ModelFileError(f"vehicle parameter {f.name} must be positive, got {v!r}")
@@ -49,6 +58,8 @@ class NominalModel:
             raise ModelFileError(f"vehicle parameter omega_max must be >= 0, got {self.omega_max!r}")
         if self.omega_max == 0.0:
             object.__setattr__(self, "omega_max", math.sqrt(2.0 * self.mass * self.g / (4.0 * self.b)))
+        inv = np.linalg.inv(self.allocation_matrix())  # A⁻¹ once (relative_rotor_speed runs every step)
+        object.__setattr__(self, "_alloc_inv", tuple(tuple(float(v) for v in row) for row in inv))
 
     @property
     def hover_thrust(self) -> float:
@@ -72,31 +83,54 @@ class NominalModel:
             ]
         )
 
-    def rotor_speeds(self, u: np.ndarray) -> np.ndarray:
+    def rotor_speeds(self, u: np.ndarray | Sequence[float]) -> np.ndarray:
         """Nominal rotor speeds [rad/s] for U1..U4, clipped to [0, omega_max] (inverse of Eq. 3.19/3.23)."""
-        w2 = np.linalg.solve(self.allocation_matrix(), np.asarray(u, dtype=float))
-        return np.sqrt(np.clip(w2, 0.0, self.omega_max**2))
+        return np.array(self._speeds(*(float(v) for v in u)))
 
-    def relative_rotor_speed(self, u: np.ndarray) -> float:
+    def relative_rotor_speed(self, u: np.ndarray | Sequence[float]) -> float:
         """Ω_r = −Ω1 + Ω2 − Ω3 + Ω4 [rad/s] of the gyroscopic term (Eq. 3.24/3.25), nominal."""
-        w = self.rotor_speeds(u)
-        return float(-w[0] + w[1] - w[2] + w[3])
+        w1, w2, w3, w4 = self._speeds(*(float(v) for v in u))
+        return -w1 + w2 - w3 + w4
+
+    def _speeds(self, u1: float, u2: float, u3: float, u4: float) -> tuple[float, float, float, float]:
+        """Ω_i = sqrt(clip((A⁻¹U)_i, 0, Ω_max²)) with A⁻¹ precomputed (scalar math: one control step)."""
+        top = self.omega_max * self.omega_max
+        out = []
+        for r0, r1, r2, r3 in self._alloc_inv:
+            w2 = r0 * u1 + r1 * u2 + r2 * u3 + r3 * u4
+            out.append(math.sqrt(min(max(w2, 0.0), top)))
+        return out[0], out[1], out[2], out[3]
 
     @classmethod
     def from_toml(cls, path: str | Path) -> NominalModel:
-        """Load a vehicle file.  Unknown keys or bad values raise :class:`ModelFileError`."""
-        p = Path(path)
-        try:
-            data = tomllib.loads(p.read_text())
-        except FileNotFoundError:
-            raise ModelFileError(f"vehicle file not found: {p}") from None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise ModelFileError(f"cannot read vehicle file {p}: {exc}") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ModelFileError(f"vehicle file {p} is not valid TOML: {exc}") from None
-        table = data.get("vehicle", data)
-        known = {f.name for f in fields(cls)}
+        """Read the ``[airframe]`` table of an airframe file (``examples/airframes/*.toml``).
+
+        ``[truth]`` and ``[sim]`` (the simulator's own tables) are ignored; a file with the old
+        ``[vehicle]`` table, without ``[airframe]``, with another table or with an unknown key in
+        ``[airframe]`` raises :class:`ModelFileError` (one line).
+        """
+        data = read_toml(path, "vehicle file", ModelFileError)
+        if "vehicle" in data:
+            raise ModelFileError(
+                f"vehicle file {path}: the [vehicle] table is the old format; put the nominal "
+                "parameters in [airframe] (simulator-only deviations in [truth], settings in [sim])"
+            )
+        other = sorted(set(data) - {"airframe", *IGNORED_TABLES})
+        if other:
+            raise ModelFileError(
+                f"vehicle file {path}: unknown key or table {other[0]!r}; "
+                "known tables: [airframe], [truth], [sim]"
+            )
+        table = data.get("airframe")
+        if not isinstance(table, dict):
+            raise ModelFileError(f"vehicle file {path}: no [airframe] table (the nominal parameters)")
+        known = {f.name for f in fields(cls) if f.init}
         unknown = sorted(set(table) - known)
         if unknown:
-            raise ModelFileError(f"vehicle file {p}: unknown keys {unknown}; known: {sorted(known)}")
-        return replace(cls(), **table) if table else cls()
+            raise ModelFileError(
+                f"vehicle file {path}: unknown key [airframe] {unknown[0]}; known: {', '.join(sorted(known))}"
+            )
+        try:
+            return cls(**table)
+        except ModelFileError as exc:
+            raise ModelFileError(f"vehicle file {path}: {exc}") from None

@@ -68,7 +68,7 @@ def test_quick_tables_are_complete_and_finite(quick):
 def test_quick_beyond_bound_really_exceeds_smc_gain(quick):
     """The ``beyond-bound`` scenario is checked on flown data: max |Δ_i| > k_SMC,i on some channel."""
     _, out = quick
-    k = get_preset("digital").k_smc
+    k = get_preset("digital").smc.k
     chans = ("x", "y", "z", "phi", "theta", "psi")
     peaks = {
         (r["scenario"], r["channel"]): float(r["value"])

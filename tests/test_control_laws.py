@@ -12,7 +12,6 @@ from hypothesis import strategies as st
 from quadlink.control import FixedGain, ThesisAdaptiveGain, TrackingAdaptiveGain, make_controller
 from quadlink.control.cascade import input_limits
 from quadlink.control.desired_attitude import CommandFilter, desired_attitude, virtual_commands
-from quadlink.control.factory import build_controller, controller_names, controller_registry
 from quadlink.control.params import ChannelParams, discrete_pole_products, get_preset
 from quadlink.control.sliding_surface import sat, sliding_surface
 from quadlink.control.smc_law import SlidingModeChannel
@@ -154,19 +153,21 @@ finite_or_not = st.one_of(
 
 @settings(max_examples=300, deadline=None)
 @given(st.lists(finite_or_not, min_size=12, max_size=12), st.lists(finite_or_not, min_size=4, max_size=4),
-       st.sampled_from(["smc", "asmc"]), st.sampled_from(["digital", "thesis"]))  # fmt: skip
+       st.sampled_from(["smc", "asmc", "stsmc", "se3"]), st.sampled_from(["digital", "thesis"]))  # fmt: skip
 def test_no_nan_out_on_adversarial_states(state, refv, name, preset):
     m = NominalModel()
     c = make_controller(name, m, preset)
+    clamp = get_preset(preset).input_clamp
     lim = input_limits(m)
     ref = RefSample(np.array(refv[:3]), np.zeros(3), np.zeros(3), refv[3], 0.0, 0.0)
     good = np.zeros(12)
     for t, s in ((0.0, good), (0.004, np.array(state)), (0.008, good), (0.012, np.array(state))):
         out = c.update(t, s, ref)
         assert np.isfinite(out.u).all()
-        assert 0.0 <= out.u[0] <= lim[0] + 1e-9
-        assert all(abs(out.u[i]) <= lim[i] + 1e-9 for i in (1, 2, 3))
-        assert np.isfinite(out.diagnostics["gains"]).all()
+        if clamp:  # the digital preset clamps U to the nominal limits; the thesis's has ideal actuators
+            assert 0.0 <= out.u[0] <= lim[0] + 1e-9
+            assert all(abs(out.u[i]) <= lim[i] + 1e-9 for i in (1, 2, 3))
+        assert all(np.isfinite(v).all() for v in out.diagnostics.values())
         if not (np.isfinite(s).all() and np.isfinite(ref.pos).all() and math.isfinite(ref.yaw)):
             assert out.held
     # after garbage, a good state is flown normally again
@@ -174,56 +175,48 @@ def test_no_nan_out_on_adversarial_states(state, refv, name, preset):
     assert not out.held and np.isfinite(out.u).all()
 
 
-def test_factory_names_and_registration():
-    names = controller_names()
-    assert names[:2] == ("smc", "asmc")
-    with pytest.raises(ValueError, match="valid: smc, asmc"):
-        make_controller("pid")
-    with pytest.raises(ValueError, match="valid: thesis, digital"):
-        make_controller("smc", preset="fast")
-    with pytest.raises(ValueError, match="adaptive law"):
-        make_controller("asmc", law="magic")
-    c = build_controller("const7-test", lambda i, ch, p, m, **kw: FixedGain(7.0), "smc", NominalModel())
-    assert all(g.k == 7.0 for g in c.gains) and c.name == "const7-test"
-    for family, mu in (("smc", 0.0), ("asmc", 0.0025)):  # Table 4.2 has no μ; Table 4.3 μ_4
-        c2 = build_controller("c", lambda i, ch, p, m, **kw: FixedGain(1.0), family, preset="thesis")
-        assert c2.attitude.roll.mu == mu
-    with pytest.raises(ValueError, match="family"):
-        build_controller("x", lambda *a, **kw: FixedGain(1.0), "pid")
-    # the registry is assembled on demand and read-only: no state to mutate, nothing leaks
-    reg = controller_registry()
-    with pytest.raises(TypeError):
-        reg["const7-test"] = reg["smc"]  # type: ignore[index]
-    assert "const7-test" not in controller_names()
-    assert set(names) >= {"abpsmc", "almsmc", "arbfsmc", "arbfsmc-online"}
-    assert all(reg[n][1] == "asmc" for n in names[2:])
+def test_no_input_clamp_means_ideal_actuators():
+    # a 1 rad roll error: the thesis preset's Table 4.2 torque (Ix·k4 ≈ 2.7 N·m) is above the rotors'
+    # 1.98 N·m; with input_clamp = false it is sent as computed, with the clamp it is cut
+    m = NominalModel()
+    state = np.zeros(12)
+    state[4], state[6] = 2.0, 1.0
+    free = make_controller("smc", m, "thesis").update(0.0, state, _ref())
+    clamped = make_controller("smc", m, "thesis", input_clamp=True).update(0.0, state, _ref())
+    lim = input_limits(m)
+    assert abs(free.u[1]) > lim[1] and not free.saturated
+    assert abs(clamped.u[1]) == pytest.approx(lim[1]) and clamped.saturated
 
 
 def test_asmc_law_defaults():
     assert isinstance(make_controller("asmc").gains[0], TrackingAdaptiveGain)  # digital → adapting law
     assert isinstance(
-        make_controller("asmc", preset="thesis").gains[0], ThesisAdaptiveGain
+        make_controller("asmc", params="thesis").gains[0], ThesisAdaptiveGain
     )  # Table 4.3 verbatim
     assert isinstance(make_controller("asmc", law="thesis").gains[3], ThesisAdaptiveGain)
+    with pytest.raises(ValueError, match="adaptive law"):
+        make_controller("asmc", law="magic")
 
 
 def test_thesis_gains_verbatim():
     p = get_preset("thesis")
-    assert p.k_smc == (2.0, 2.0, 10.0, 363.0, 363.0, 212.0)  # Table 4.2
-    assert [c.beta for c in p.smc] == [2.5, 2.5, 6.5, 5.5, 5.5, 4.5]
-    assert [c.mu for c in p.asmc] == [8.0, 0.0, 0.0, 0.0025, 0.0025, 0.00025]  # Table 4.3
-    assert all(c.mu == 0.0 and c.eps == 0.003 for c in p.smc)
+    assert p.smc.k == (2.0, 2.0, 10.0, 363.0, 363.0, 212.0)  # Table 4.2
+    assert p.smc.beta == p.asmc.beta == (2.5, 2.5, 6.5, 5.5, 5.5, 4.5)
+    assert p.asmc.mu == (8.0, 0.0, 0.0, 0.0025, 0.0025, 0.00025)  # Table 4.3
+    assert p.smc.mu == (0.0,) * 6 and p.smc.eps == p.asmc.eps == (0.003,) * 6  # Table 4.2: no μ; ε0
+    t = p.asmc.thesis
+    assert (t.zeta1, t.zeta2, t.eta, t.eps0) == (200.0, 100.0, 0.9, 0.003)
+    assert p.asmc.law == "thesis" and not p.input_clamp
 
 
 def test_discrete_stability_condition():
     T = 0.004  # 250 Hz
     th, dg = get_preset("thesis"), get_preset("digital")
-    prod_th = discrete_pole_products(th.smc, th.k_smc, T)
+    prod_th = discrete_pole_products(th.smc.channels(), th.smc.k, T)
     assert prod_th[3] == pytest.approx(T * 363 / 0.003) and prod_th[3] > 2  # ≈ 484: unstable pole
-    assert max(discrete_pole_products(th.smc, th.k_smc, 1.0 / 60e3)) > 2 * 0.99  # even ~60 kHz is marginal
-    kmax_asmc = [q.k_max for q in dg.tracking_law]
-    assert max(discrete_pole_products(dg.smc, dg.k_smc, T)) <= 0.5
-    assert max(discrete_pole_products(dg.asmc, kmax_asmc, T)) <= 0.5
+    assert max(discrete_pole_products(th.smc.channels(), th.smc.k, 1.0 / 60e3)) > 2 * 0.99  # ~60 kHz marginal
+    assert max(discrete_pole_products(dg.smc.channels(), dg.smc.k, T)) <= 0.5
+    assert max(discrete_pole_products(dg.asmc.channels(), dg.asmc.tracking.k_max, T)) <= 0.5 + 1e-12
 
 
 def test_delay_condition_of_the_sampled_loop():

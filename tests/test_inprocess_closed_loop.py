@@ -174,7 +174,7 @@ def test_delay_condition_predicts_attitude_limit_cycle():
     # a = 50/0.5 = 100 s⁻¹; the sampled-loop bound says how many periods of delay it tolerates.
     T = 0.004
     p = get_preset("digital")
-    a = channel_rates(p.smc, p.k_smc)[3]
+    a = channel_rates(p.smc.channels(), p.smc.k)[3]
     n_ok = math.floor(max_loop_delay(a, T) / T)
     assert a * (n_ok * T + T / 2) < math.pi / 2 < a * ((n_ok + 1) * T + T / 2)  # both forms agree
     _, m_ok, s_ok, e_ok = _fly_delayed("smc", n_ok)

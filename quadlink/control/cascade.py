@@ -8,10 +8,13 @@ Order within one step (docs/thesis.md, "Cascade order"):
    smooths and differentiates (φ̇_d, φ̈_d, θ̇_d, θ̈_d); ψ_d and its derivatives come from the
    reference;
 4. attitude laws (Eq. 4.54, 4.62, 4.70 / 4.106, 4.112, 4.118) give U2, U3, U4;
-5. U1..U4 are saturated to what the nominal vehicle can do (``saturated`` says so).
+5. with ``input_clamp``, U1..U4 are saturated to what the nominal vehicle can do (``saturated``
+   says so); without it (the thesis's ideal actuators) they are sent as computed.
 
-The controller is pure (no I/O, no clock): time comes in as ``t`` (vehicle time), and its only
-state is the command filter, the modulation gains and the last good command.
+Each of the six channels is a :class:`~quadlink.control.api.ChannelLaw` (an SMC channel with a
+modulation gain, a super-twisting channel, or a law of one's own).  The controller is pure (no
+I/O, no clock): time comes in as ``t`` (vehicle time), and its only state is the command filter,
+the channel laws and the last good command.
 """
 
 from __future__ import annotations
@@ -25,34 +28,53 @@ from quadlink.control.altitude import AltitudeLaw
 from quadlink.control.api import AttitudeCommand, ChannelLaw, Controller, ControlOutput
 from quadlink.control.attitude import AttitudeLaw
 from quadlink.control.desired_attitude import CommandFilter, desired_attitude
-from quadlink.control.modulation_gain import ModulationGain
-from quadlink.control.params import ChannelParams
 from quadlink.control.position import PositionLaw
-from quadlink.control.smc_law import SlidingModeChannel
 from quadlink.model import NominalModel
 from quadlink.reference import RefSample
 
-__all__ = ["CascadeController", "ControlOutput", "Controller", "input_limits"]
+__all__ = ["CascadeController", "ControlOutput", "Controller", "input_limits", "usable_inputs"]
 
 #: Longest step [s] the controller integrates its internal states over (a stalled link must not
 #: make one huge adaptation step).
 MAX_DT = 0.1
 
-#: Plausibility envelope of the state (and reference): |position| [m], |velocity| [m/s],
-#: |angle| [rad] (unwrapped yaw allowed), |angular rate| [rad/s].  Outside it, the input is treated
-#: like a non-finite one (held command), so no law ever sees numbers that overflow its products.
-STATE_ENVELOPE = (1e5, 1e3, 1e5, 1e3, 1e5, 1e3, 1e3, 1e3, 1e3, 1e3, 1e3, 1e3)
-#: The same for the reference: pos (3) [m], vel (3), acc (3), yaw [rad], yaw rate, yaw acceleration.
-REF_ENVELOPE = (1e5,) * 3 + (1e3,) * 3 + (1e3,) * 3 + (1e3, 1e3, 1e4)
+#: Plausibility envelope of the state and the reference (:func:`_inside`): outside it the input is
+#: treated like a non-finite one (held command), so no law ever sees numbers that overflow its
+#: products.  Sum of |positions| [m] and |angles| [rad] (and of the reference's 12 values):
+POSITION_ENVELOPE = 1e5
+#: Sum of |velocities| [m/s] and |angular rates| [rad/s]:
+RATE_ENVELOPE = 1e3
 
 
 def _floats(x: np.ndarray | Sequence[float]) -> list[float]:
     return x.tolist() if isinstance(x, np.ndarray) else [float(c) for c in x]
 
 
-def _inside(values: list[float], envelope: tuple[float, ...]) -> bool:
-    """All |v| ≤ bound (False for NaN, which fails every comparison)."""
-    return all(abs(v) <= b for v, b in zip(values, envelope, strict=True))
+def _inside(sv: list[float], rv: list[float]) -> bool:
+    """The state and reference inside the plausibility envelope (False for NaN or ±inf, which fail
+    every comparison): Σ|positions| + Σ|angles| ≤ 1e5 (unwrapped yaw allowed), Σ|velocities| +
+    Σ|rates| ≤ 1e3, Σ|reference| ≤ 1e5 — sums, so that one comparison per group does it."""
+    x, xd, y, yd, z, zd, phi, phid, th, thd, psi, psid = sv
+    return (
+        abs(x) + abs(y) + abs(z) + abs(phi) + abs(th) + abs(psi) <= POSITION_ENVELOPE
+        and abs(xd) + abs(yd) + abs(zd) + abs(phid) + abs(thd) + abs(psid) <= RATE_ENVELOPE
+        and sum(map(abs, rv)) <= POSITION_ENVELOPE
+    )
+
+
+def usable_inputs(t: float, state: np.ndarray, ref: RefSample) -> tuple[list[float], list[float]] | None:
+    """(state as 12 floats, reference as 12 floats x_d, y_d, z_d, ẋ_d, ..., z̈_d, ψ_d, ψ̇_d, ψ̈_d), or
+    None when the time, state or reference is malformed, non-finite or outside the envelope (the
+    controller then holds its last good command)."""
+    try:
+        sv = state.tolist() if isinstance(state, np.ndarray) else [float(c) for c in state]
+        rv = [*_floats(ref.pos), *_floats(ref.vel), *_floats(ref.acc)]
+        rv += (float(ref.yaw), float(ref.yaw_rate), float(ref.yaw_acc))
+    except (AttributeError, TypeError, ValueError):
+        return None
+    if len(sv) != 12 or len(rv) != 12 or not (math.isfinite(t) and _inside(sv, rv)):
+        return None
+    return sv, rv
 
 
 def input_limits(model: NominalModel) -> tuple[float, float, float, float]:
@@ -67,17 +89,18 @@ def input_limits(model: NominalModel) -> tuple[float, float, float, float]:
 
 
 class CascadeController:
-    """Chapter 4's cascade with six pluggable modulation gains.
+    """Chapter 4's cascade with six pluggable channel laws.
 
-    model: nominal model (never the simulator's truth); channels: (β, μ, ε) for x, y, z, φ, θ, ψ;
-    gains: the six :class:`ModulationGain` objects; cmd_filter_wn [rad/s]; max_tilt [rad];
-    u1_min_frac: floor of U1 as a fraction of m·g when the position loop divides by it;
-    laws: six :class:`~quadlink.control.api.ChannelLaw` objects instead of SMC channels built from
-    ``channels`` and ``gains`` (then those two may be empty).
+    model: nominal model (never the simulator's truth); laws: six
+    :class:`~quadlink.control.api.ChannelLaw` objects for x, y, z, φ, θ, ψ (an SMC channel with a
+    modulation gain, :class:`~quadlink.control.smc_law.SlidingModeChannel`, or any other law);
+    cmd_filter_wn [rad/s]; max_tilt [rad]; u1_min_frac: floor of U1 as a fraction of m·g when the
+    position loop divides by it; input_clamp: clamp U1..U4 to :func:`input_limits` (False: the
+    thesis's ideal actuators, U is never clamped; the max_tilt clamp of φ_d, θ_d stays).
 
     Diagnostics of every step (``ControlOutput.diagnostics``): ``gains``, ``s``, ``e``, ``edot``,
-    ``u_l`` (6 each, channels x, y, z, φ, θ, ψ), ``phi_d_raw``, ``theta_d_raw`` (Eq. 4.25/4.26
-    before the command filter) [rad].
+    ``u_l`` (6 each, channels x, y, z, φ, θ, ψ; views of one (6, 6) array), ``phi_d_raw``,
+    ``theta_d_raw`` (Eq. 4.25/4.26 before the command filter) [rad].
     """
 
     outputs: frozenset[str] = frozenset({"actuator", "attitude"})
@@ -85,30 +108,22 @@ class CascadeController:
     def __init__(
         self,
         model: NominalModel,
-        channels: Sequence[ChannelParams],
-        gains: Sequence[ModulationGain],
+        laws: Sequence[ChannelLaw],
         *,
         cmd_filter_wn: float,
         max_tilt: float,
         u1_min_frac: float = 0.1,
+        input_clamp: bool = True,
         name: str = "cascade",
-        laws: Sequence[ChannelLaw] | None = None,
     ) -> None:
-        if laws is not None:
-            if len(laws) != 6:
-                raise ValueError("the cascade needs 6 channel laws (x, y, z, phi, theta, psi)")
-            ch = list(laws)
-        else:
-            if len(channels) != 6 or len(gains) != 6:
-                raise ValueError(
-                    "the cascade needs 6 channel parameter sets and 6 gains (x, y, z, phi, theta, psi)"
-                )
-            ch = [SlidingModeChannel(p, g) for p, g in zip(channels, gains, strict=True)]
+        if len(laws) != 6:
+            raise ValueError("the cascade needs 6 channel laws (x, y, z, phi, theta, psi)")
+        ch = list(laws)
         self.name = name
         self.model = model
-        self.gains = tuple(gains)
         self.laws = tuple(ch)
         self.max_tilt = max_tilt
+        self.input_clamp = bool(input_clamp)
         self.altitude = AltitudeLaw(ch[2], model.mass, model.g, math.cos(max_tilt) ** 2)
         self.position = PositionLaw(ch[0], ch[1], model.mass, u1_min_frac * model.hover_thrust)
         self.attitude = AttitudeLaw(ch[3], ch[4], ch[5], model)
@@ -116,6 +131,11 @@ class CascadeController:
         self.theta_filter = CommandFilter(cmd_filter_wn)
         self.limits = input_limits(model)
         self.reset()
+
+    @property
+    def gains(self) -> tuple[object, ...]:
+        """The six channels' modulation gains (None for a law without one)."""
+        return tuple(getattr(law, "gain", None) for law in self.laws)
 
     def reset(self) -> None:
         self.altitude.reset()
@@ -125,7 +145,7 @@ class CascadeController:
         self.theta_filter.reset()
         self._t_prev: float | None = None
         self._last: ControlOutput | None = None
-        self._u_prev = np.array([self.model.hover_thrust, 0.0, 0.0, 0.0])
+        self._u_prev = (self.model.hover_thrust, 0.0, 0.0, 0.0)
 
     def _held(self) -> ControlOutput:
         last = self._last
@@ -142,69 +162,52 @@ class CascadeController:
 
     def update(self, t: float, state: np.ndarray, ref: RefSample) -> ControlOutput:
         """One step at flight time t [s] from the model-frame state (12,) and the reference sample."""
-        st = np.asarray(state, dtype=float)
-        if st.shape != (12,) or not math.isfinite(t):
+        inputs = usable_inputs(t, state, ref)
+        if inputs is None:
             return self._held()
-        sv = st.tolist()
-        try:
-            p, v, a = _floats(ref.pos), _floats(ref.vel), _floats(ref.acc)
-            rv = [*p, *v, *a, float(ref.yaw), float(ref.yaw_rate), float(ref.yaw_acc)]
-        except (AttributeError, TypeError, ValueError):
-            return self._held()
-        if len(rv) != 12 or not (_inside(sv, STATE_ENVELOPE) and _inside(rv, REF_ENVELOPE)):
-            return self._held()
+        sv, rv = inputs
         dt = 0.0 if self._t_prev is None else min(max(t - self._t_prev, 0.0), MAX_DT)
         x, xd, y, yd, z, zd, phi, phid, th, thd, psi, psid = sv
+        clamp = self.input_clamp
         u1_max, u2_max, u3_max, u4_max = self.limits
 
         # 1. altitude (Eq. 4.46 / 4.100), current attitude
-        oz = self.altitude.update(t, dt, z, zd, p[2], v[2], a[2], phi, th)
-        u1 = min(max(oz.u, 0.0), u1_max)
+        oz = self.altitude.update(t, dt, z, zd, rv[2], rv[5], rv[8], phi, th)
+        u1 = min(max(oz.u, 0.0), u1_max) if clamp else oz.u
         sat = u1 != oz.u
         # 2. position loop (Eq. 4.29-4.38) with this step's U1
-        ox, oy = self.position.update(
-            t,
-            dt,
-            (x, xd, y, yd),
-            (p[0], v[0], a[0], p[1], v[1], a[1]),
-            u1,
-        )
+        ox, oy = self.position.update(t, dt, (x, xd, y, yd), (rv[0], rv[3], rv[6], rv[1], rv[4], rv[7]), u1)
         # 3. desired attitude (Eq. 4.25, 4.26) + command filter
         phi_raw, th_raw, tilt_clamped = desired_attitude(ox.u, oy.u, psi, self.max_tilt)
         phi_ref = self.phi_filter.update(phi_raw, dt)
         th_ref = self.theta_filter.update(th_raw, dt)
-        # 4. attitude (Eq. 4.54, 4.62, 4.70)
+        # 4. attitude (Eq. 4.54, 4.62, 4.70), Ω from the previous command (Eq. 3.24/3.25)
         omega_r = self.model.relative_rotor_speed(self._u_prev)
         o_phi, o_th, o_psi = self.attitude.update(
-            t,
-            dt,
-            (phi, phid, th, thd, psi, psid),
-            phi_ref,
-            th_ref,
-            (rv[9], rv[10], rv[11]),
-            omega_r,
+            t, dt, (phi, phid, th, thd, psi, psid), phi_ref, th_ref, (rv[9], rv[10], rv[11]), omega_r
         )
-        # 5. saturation to the vehicle's limits
-        u2 = min(max(o_phi.u, -u2_max), u2_max)
-        u3 = min(max(o_th.u, -u3_max), u3_max)
-        u4 = min(max(o_psi.u, -u4_max), u4_max)
-        sat = sat or tilt_clamped or u2 != o_phi.u or u3 != o_th.u or u4 != o_psi.u
-        chans = (ox, oy, oz, o_phi, o_th, o_psi)
-        gains = np.array([c.k for c in chans])
+        # 5. saturation to the vehicle's limits (input_clamp)
+        u2, u3, u4 = o_phi.u, o_th.u, o_psi.u
+        if clamp:
+            u2 = min(max(u2, -u2_max), u2_max)
+            u3 = min(max(u3, -u3_max), u3_max)
+            u4 = min(max(u4, -u4_max), u4_max)
+            sat = sat or u2 != o_phi.u or u3 != o_th.u or u4 != o_psi.u
+        if not math.isfinite(u1 + u2 + u3 + u4 + ox.k + oy.k + oz.k + o_phi.k + o_th.k + o_psi.k):
+            return self._held()  # never output NaN regardless
+        # one (6, 6) array, channels × (u, u_l, k, s, e, ė); the diagnostics are views of its columns
+        d = np.array((ox, oy, oz, o_phi, o_th, o_psi)).T
         diag: dict[str, float | np.ndarray] = {
-            "gains": gains,
-            "s": np.array([c.s for c in chans]),
-            "e": np.array([c.e for c in chans]),
-            "edot": np.array([c.edot for c in chans]),
-            "u_l": np.array([c.u_l for c in chans]),
-            "phi_d_raw": phi_raw,
-            "theta_d_raw": th_raw,
-        }
-        u = np.array([u1, u2, u3, u4])
-        out = ControlOutput(u, AttitudeCommand(phi_ref[0], th_ref[0], rv[9], u1), diag, bool(sat))
-        if not (np.isfinite(u).all() and np.isfinite(gains).all()):  # never output NaN regardless
-            return self._held()
+            "gains": d[2], "s": d[3], "e": d[4], "edot": d[5], "u_l": d[1],
+            "phi_d_raw": phi_raw, "theta_d_raw": th_raw,
+        }  # fmt: skip
+        out = ControlOutput(
+            np.array((u1, u2, u3, u4)),
+            AttitudeCommand(phi_ref[0], th_ref[0], rv[9], u1),
+            diag,
+            sat or tilt_clamped,
+        )
         self._t_prev = t
-        self._u_prev = u
+        self._u_prev = (u1, u2, u3, u4)
         self._last = out
         return out

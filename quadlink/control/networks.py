@@ -2,9 +2,13 @@
 
 Each channel (x, y, z, φ, θ, ψ; ``params.CHANNELS``) has one small network that maps the channel's
 tracking error and its derivative (e [m or rad], ė [m/s or rad/s]) to the modulation gain k of the
-sliding-mode law (Eq. 4.78): the networks replace the adaptive law Eq. 4.71/4.79 they were
-trained on (``gains/``, torch, offline).  Here they are only *evaluated*, with numpy, from the
-weights shipped in ``gains/weights/{bp,lm,rbf}.npz`` (loaded with ``allow_pickle=False``).
+sliding-mode law (Eq. 4.78): the networks replace the adaptive law they were trained on (``gains/``,
+torch, offline).  Here they are only *evaluated*, with numpy, from the weights shipped as package
+data, one directory per weight set: ``quadlink/control/weights/<set>/{bp,lm,rbf}.npz`` (loaded with
+``allow_pickle=False``).  The set is ``[networks] weights`` of the controller parameters:
+"digital" (trained on the digital preset's tracking-law ASMC) or "thesis" (trained on Table 4.3's
+ASMC in the thesis-suite conditions); ``$QUADLINK_WEIGHTS_DIR``, when set, is the directory used
+instead, whatever the set.
 
 What the evaluators guarantee, for any input (including NaN/inf):
 
@@ -33,14 +37,16 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
+from typing import Any
 
 import numpy as np
 
-from quadlink.control.params import CHANNELS
+from quadlink.control.params import CHANNELS, WEIGHT_SETS, ControllerParams
+from quadlink.control.smc_law import SlidingModeChannel
 
 METHODS: tuple[str, ...] = ("bp", "lm", "rbf")
 FORMAT_VERSION = 1
@@ -50,13 +56,20 @@ class WeightsError(ValueError):
     """A missing, malformed or inconsistent weights file.  The message is one user-facing line."""
 
 
-def default_weights_dir() -> Path:
-    """Directory of the shipped weights: ``$QUADLINK_WEIGHTS_DIR`` or ``gains/weights`` next to
-    the ``quadlink`` package (a file path, not an import: the flight side never imports ``gains``)."""
+def weights_dir(weight_set: str = "digital") -> Path:
+    """Directory of a weight set: ``$QUADLINK_WEIGHTS_DIR`` when set, else the package data
+    ``quadlink/control/weights/<set>/`` (sets: :data:`~quadlink.control.params.WEIGHT_SETS`)."""
     env = os.environ.get("QUADLINK_WEIGHTS_DIR")
     if env:
         return Path(env)
-    return Path(__file__).resolve().parents[2] / "gains" / "weights"
+    if weight_set not in WEIGHT_SETS:
+        raise WeightsError(f"unknown weight set {weight_set!r}; valid: {', '.join(WEIGHT_SETS)}")
+    return Path(__file__).resolve().parent / "weights" / weight_set
+
+
+def default_weights_dir() -> Path:
+    """The "digital" weight set's directory (:func:`weights_dir`)."""
+    return weights_dir("digital")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -213,13 +226,20 @@ class NetworkGain:
     """Modulation gain k(e, ė) of one channel from an offline-trained network (ABPSMC/ALMSMC/ARBFSMC).
 
     Stateless between steps; ``update`` ignores t, dt, s and u_l (the network's inputs are e, ė).
+    ``scale`` > 0 multiplies the returned k (``[networks] output_scale``, the aggressiveness knob;
+    1 = the network as trained).
     """
 
-    def __init__(self, net: MLP | RBF, norm: Normalisation, channel: str = "", method: str = "") -> None:
+    def __init__(
+        self, net: MLP | RBF, norm: Normalisation, channel: str = "", method: str = "", scale: float = 1.0
+    ) -> None:
+        if not (math.isfinite(scale) and scale > 0):
+            raise WeightsError(f"network output scale must be > 0, got {scale!r}")
         self.net = net
         self.norm = norm
         self.channel = channel
         self.method = method
+        self.scale = scale
 
     def reset(self) -> None:
         """Nothing to reset (the offline networks have no state)."""
@@ -232,7 +252,7 @@ class NetworkGain:
         bad = ~np.all(np.isfinite(x), axis=-1)
         x = np.where(np.isfinite(x), x, 0.0)
         k = self.norm.outputs(self.net(self.norm.inputs(x)))
-        return np.where(bad, self.norm.k_max, k)
+        return self.scale * np.where(bad, self.norm.k_max, k)
 
     def evaluate_x(self, X: np.ndarray) -> np.ndarray:
         """k for an (N, 2) array of (e, ė) rows."""
@@ -240,10 +260,10 @@ class NetworkGain:
         return self.evaluate(X[:, 0], X[:, 1])
 
     def update(self, t: float, dt: float, e: float, edot: float, s: float, u_l: float) -> float:
-        """k for this step [channel units of the control law]; always finite, k_min ≤ k ≤ k_max."""
+        """k for this step [channel units of the control law]; always finite, in scale·[k_min, k_max]."""
         if not (math.isfinite(e) and math.isfinite(edot)):
-            return self.norm.k_max
-        return self.norm.output_scalar(self.net.scalar(*self.norm.inputs_scalar(e, edot)))
+            return self.scale * self.norm.k_max
+        return self.scale * self.norm.output_scalar(self.net.scalar(*self.norm.inputs_scalar(e, edot)))
 
 
 @dataclass(frozen=True)
@@ -371,16 +391,22 @@ def _channel(data: np.lib.npyio.NpzFile, ch: str, path: Path) -> tuple[MLP | RBF
     raise WeightsError(f"{path}: unknown network kind {kind!r}")
 
 
-def load_networks(method: str, path: str | Path | None = None) -> dict[str, tuple[MLP | RBF, Normalisation]]:
-    """Read ``{method}.npz`` → {channel: (network, normalisation)} for the six channels.
+def load_networks(
+    method: str, path: str | Path | None = None, weight_set: str = "digital"
+) -> dict[str, tuple[MLP | RBF, Normalisation]]:
+    """Read ``{method}.npz`` of ``weight_set`` (or the file ``path``) → {channel: (network,
+    normalisation)} for the six channels.
 
     Raises :class:`WeightsError` (one line) on a missing/malformed file.
     """
     if method not in METHODS:
         raise WeightsError(f"unknown network method {method!r} (choose from {', '.join(METHODS)})")
-    path = Path(path) if path is not None else default_weights_dir() / f"{method}.npz"
+    path = Path(path) if path is not None else weights_dir(weight_set) / f"{method}.npz"
     if not path.is_file():
-        raise WeightsError(f"weights file not found: {path} (run `quadlink train --method {method}`)")
+        raise WeightsError(
+            f"weights file not found: {path} (weight set {weight_set!r} has no {method} networks; "
+            f"train them with `quadlink train --method {method}`)"
+        )
     try:
         data = np.load(path, allow_pickle=False)
     except (OSError, ValueError) as exc:
@@ -392,10 +418,12 @@ def load_networks(method: str, path: str | Path | None = None) -> dict[str, tupl
         return {ch: _channel(data, ch, path) for ch in CHANNELS}
 
 
-def load_gains(method: str, path: str | Path | None = None) -> list[NetworkGain]:
+def load_gains(
+    method: str, path: str | Path | None = None, weight_set: str = "digital", scale: float = 1.0
+) -> list[NetworkGain]:
     """The six offline network gains (order of ``CHANNELS``: x, y, z, φ, θ, ψ) of ``method``."""
-    nets = load_networks(method, path)
-    return [NetworkGain(net, norm, ch, method) for ch, (net, norm) in nets.items()]
+    nets = load_networks(method, path, weight_set)
+    return [NetworkGain(net, norm, ch, method, scale) for ch, (net, norm) in nets.items()]
 
 
 def _online_params(
@@ -405,10 +433,11 @@ def _online_params(
     path: Path,
     gamma_scale: float,
     sigma: float | None,
+    sigma_scale: float = 1.0,
 ) -> OnlineRBFParams:
     return OnlineRBFParams(
         gamma=_scalar(data, f"{ch}__online_gamma", path) * gamma_scale,
-        sigma=_scalar(data, f"{ch}__online_sigma", path) if sigma is None else sigma,
+        sigma=(_scalar(data, f"{ch}__online_sigma", path) if sigma is None else sigma) * sigma_scale,
         w_max=_scalar(data, f"{ch}__online_w_max", path),
         eta=norm.k_min,
         k_max=_scalar(data, f"{ch}__online_k_max", path),
@@ -416,69 +445,82 @@ def _online_params(
 
 
 def load_online_rbf_gains(
-    path: str | Path | None = None, gamma_scale: float = 1.0, sigma: float | None = None
+    path: str | Path | None = None,
+    gamma_scale: float = 1.0,
+    sigma: float | None = None,
+    weight_set: str = "digital",
+    sigma_scale: float = 1.0,
 ) -> list[OnlineRBFGain]:
     """The six online-adaptive RBF gains, warm-started from the shipped offline RBF weights.
 
     Γ, σ, w_max, k_max, ŵ₀ per channel come from the file (``{ch}__online_gamma``, ``__online_sigma``,
     ``__online_w_max``, ``__online_k_max``, ``__online_w0``; chosen at training time from the
-    adaptive law's rates, docs/gains.md); ``gamma_scale`` multiplies Γ, ``sigma`` overrides σ.
+    adaptive law's rates, docs/gains.md); ``gamma_scale`` multiplies Γ, ``sigma_scale`` σ, and
+    ``sigma`` (if given) overrides σ.
     """
-    path = Path(path) if path is not None else default_weights_dir() / "rbf.npz"
+    path = Path(path) if path is not None else weights_dir(weight_set) / "rbf.npz"
     nets = load_networks("rbf", path)
     with np.load(path, allow_pickle=False) as data:
         out = []
         for ch, (rbf, norm) in nets.items():
             if not isinstance(rbf, RBF):
                 raise WeightsError(f"{path}: channel {ch} is not an RBF network")
-            params = _online_params(data, ch, norm, path, gamma_scale, sigma)
+            params = _online_params(data, ch, norm, path, gamma_scale, sigma, sigma_scale)
             out.append(OnlineRBFGain(rbf, norm, params, _get(data, f"{ch}__online_w0", path), ch))
     return out
 
 
 # ----------------------------------------------------------------------------------------------
-# controllers "abpsmc", "almsmc", "arbfsmc", "arbfsmc-online" (factory plug-in)
+# controllers "abpsmc", "almsmc", "arbfsmc", "arbfsmc-online" (registered in quadlink.control.factory)
 
-CONTROLLERS: dict[str, str] = {"abpsmc": "bp", "almsmc": "lm", "arbfsmc": "rbf", "arbfsmc-online": "rbf"}
-
-
-def _check_kw(name: str, kw: dict[str, object], allowed: tuple[str, ...]) -> None:
-    bad = sorted(set(kw) - set(allowed) - {"law"})  # "law" is ASMC's option; ignored here
-    if bad:
-        raise ValueError(
-            f"controller {name}: unknown option(s) {', '.join(bad)}; valid: {', '.join(allowed)}"
-        )
+#: controller name -> network method (weights file ``{method}.npz``)
+CONTROLLERS: Mapping[str, str] = MappingProxyType(
+    {"abpsmc": "bp", "almsmc": "lm", "arbfsmc": "rbf", "arbfsmc-online": "rbf"}
+)
 
 
-def _offline_builder(ctrl: str) -> Callable[..., NetworkGain]:
-    method = CONTROLLERS[ctrl]
+def _offline(
+    name: str, model: Any, params: ControllerParams, weights: str | None, kw: Mapping[str, object]
+) -> Any:
+    from quadlink.control.factory import _no_options, cascade
 
-    def build(i: int, channel: str, preset: object, model: object, weights: str | None = None, **kw: object):
-        """Channel ``channel``'s gain from ``{method}.npz`` (``weights`` = another file)."""
-        _check_kw(ctrl, kw, ("weights",))
-        net, norm = load_networks(method, weights)[channel]
-        return NetworkGain(net, norm, channel, method)
-
-    return build
+    _no_options(name, kw)
+    n = params.networks
+    gains = load_gains(CONTROLLERS[name], weights, n.weights, n.output_scale)
+    laws = [SlidingModeChannel(c, g) for c, g in zip(params.asmc.channels(), gains, strict=True)]
+    return cascade(name, model, params, laws)
 
 
-def _online_builder(
-    i: int,
-    channel: str,
-    preset: object,
-    model: object,
+def abpsmc(model: Any, params: ControllerParams, weights: str | None = None, **kw: object) -> Any:
+    """ABPSMC: the cascade with the BP networks' gains (``weights``: another bp.npz file)."""
+    return _offline("abpsmc", model, params, weights, kw)
+
+
+def almsmc(model: Any, params: ControllerParams, weights: str | None = None, **kw: object) -> Any:
+    """ALMSMC: the cascade with the Levenberg–Marquardt networks' gains."""
+    return _offline("almsmc", model, params, weights, kw)
+
+
+def arbfsmc(model: Any, params: ControllerParams, weights: str | None = None, **kw: object) -> Any:
+    """ARBFSMC: the cascade with the offline RBF networks' gains."""
+    return _offline("arbfsmc", model, params, weights, kw)
+
+
+def arbfsmc_online(
+    model: Any,
+    params: ControllerParams,
     weights: str | None = None,
-    gamma_scale: float = 1.0,
+    gamma_scale: float | None = None,
     sigma: float | None = None,
     **kw: object,
-) -> OnlineRBFGain:
-    """Channel ``channel``'s online-adaptive RBF gain (warm start: ``rbf.npz`` or ``weights``)."""
-    _check_kw("arbfsmc-online", kw, ("weights", "gamma_scale", "sigma"))
-    return load_online_rbf_gains(weights, gamma_scale, sigma)[CHANNELS.index(channel)]
+) -> Any:
+    """ARBFSMC-online: online-adaptive RBF gains warm-started from rbf.npz (``weights``: another
+    file); ``gamma_scale`` overrides ``[networks] online_gamma_scale``, ``sigma`` the file's σ."""
+    from quadlink.control.factory import _no_options, cascade
 
-
-#: controller name -> gain builder, read (read-only) by quadlink.control.factory.controller_registry
-BUILDERS: Mapping[str, Callable[..., object]] = MappingProxyType(
-    {ctrl: _offline_builder(ctrl) for ctrl in ("abpsmc", "almsmc", "arbfsmc")}
-    | {"arbfsmc-online": _online_builder}
-)
+    _no_options("arbfsmc-online", kw)
+    n = params.networks
+    g_scale = n.online_gamma_scale if gamma_scale is None else gamma_scale
+    gains = load_online_rbf_gains(weights, g_scale, sigma, n.weights, n.online_sigma_scale)
+    laws = [SlidingModeChannel(c, g) for c, g in zip(params.asmc.channels(), gains, strict=True)]
+    return cascade("arbfsmc-online", model, params, laws)

@@ -1,9 +1,10 @@
 """Discrete-time and delay stability conditions of the presets.
 
-``python -m quadlink.control.stability [T] [--delay D]``
+``python -m quadlink.control.stability [T] [--delay D] [--params FILE]``
 
 Prints T·(μ_i + k_i/ε_i) per channel (k_i: SMC's fixed gain, the thesis law's lower bound η, the
-tracking law's upper bound k_max) for a control period T [s] (default 0.004 s, 250 Hz).  With
+tracking law's upper bound k_max) for a control period T [s] (default 0.004 s, 250 Hz), and each
+preset's physical gain limits at that rate (:mod:`quadlink.control.limits`).  With
 ``--delay D`` (the loop's transport delay [s]: telemetry latency + command latency, i.e. twice
 the one-way latency of a symmetric link) it also prints, per channel, a·τ with a = μ + k/ε and
 τ = D + T/2 (the delay condition a·τ < π/2), and the largest loop delay the sampled boundary-layer
@@ -25,7 +26,16 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from quadlink.control.params import CHANNELS, PRESET_NAMES, ChannelParams, discrete_pole_products, get_preset
+from quadlink.control.params import (
+    CHANNELS,
+    PRESET_NAMES,
+    ChannelParams,
+    ControllerParams,
+    ParamsError,
+    discrete_pole_products,
+    get_preset,
+    resolve_params,
+)
 
 #: above this many periods of delay, D_max comes from the continuous limit π/(2a) − T/2 (the sampled
 #: bound converges to it as O(1/N²))
@@ -81,28 +91,51 @@ def channel_rates(channels: tuple[ChannelParams, ...], k: tuple[float, ...]) -> 
     return discrete_pole_products(channels, k, 1.0)
 
 
-def _rows() -> Iterator[tuple[str, tuple[ChannelParams, ...], tuple[float, ...]]]:
-    for name in PRESET_NAMES:
-        p = get_preset(name)
-        yield f"{name}/smc", p.smc, p.k_smc
-        yield f"{name}/asmc law=thesis (k=eta)", p.asmc, (p.thesis_law.eta,) * 6
-        yield f"{name}/asmc law=tracking", p.asmc, tuple(q.k_max for q in p.tracking_law)
+def controller_rows(
+    p: ControllerParams,
+) -> Iterator[tuple[str, tuple[ChannelParams, ...], tuple[float, ...]]]:
+    """(label, channel parameters, the largest k per channel) of the sliding-mode controllers whose
+    k is bounded a priori: SMC (fixed k), ASMC's thesis law (its floor η: Eq. 4.79 has no ceiling),
+    ASMC's tracking law (k_max)."""
+    yield f"{p.name}/smc", p.smc.channels(), p.smc.k
+    yield f"{p.name}/asmc law=thesis (k=eta)", p.asmc.channels(), (p.asmc.thesis.eta,) * 6
+    yield f"{p.name}/asmc law=tracking", p.asmc.channels(), p.asmc.tracking.k_max
+
+
+def discrete_loop_gains(ctrl: str, params: ControllerParams, rate: float) -> list[float] | None:
+    """T·(μ_i + k_max,i/ε_i) per channel at period T = 1/rate [s] for the controllers whose k is
+    bounded a priori (``smc``; ``asmc`` with the tracking law), else None."""
+    if ctrl == "smc":
+        return discrete_pole_products(params.smc.channels(), params.smc.k, 1.0 / rate)
+    if ctrl == "asmc" and params.asmc.law == "tracking":
+        return discrete_pole_products(params.asmc.channels(), params.asmc.tracking.k_max, 1.0 / rate)
+    return None
+
+
+_PRESETS: tuple[ControllerParams, ...] = ()
+
+
+def _rows(
+    presets: tuple[ControllerParams, ...] = _PRESETS,
+) -> Iterator[tuple[str, tuple[ChannelParams, ...], tuple[float, ...]]]:
+    for p in presets or tuple(get_preset(n) for n in PRESET_NAMES):
+        yield from controller_rows(p)
 
 
 def _header() -> str:
     return f"{'preset/controller':34s}" + "".join(f"{c:>10s}" for c in CHANNELS)
 
 
-def stability_table(period: float) -> str:
+def stability_table(period: float, presets: tuple[ControllerParams, ...] = _PRESETS) -> str:
     """Text table of T·(μ + k_max/ε) per preset, controller family and channel at period T [s]."""
     lines = [f"T·(mu + k_max/eps) at T = {period:g} s  (stable < 2, no ringing < 1)", _header()]
-    for label, ch, k in _rows():
+    for label, ch, k in _rows(presets):
         prods = discrete_pole_products(ch, k, period)
         lines.append(f"{label:34s}" + "".join(f"{v:10.3g}" for v in prods))
     return "\n".join(lines)
 
 
-def delay_table(period: float, delay: float) -> str:
+def delay_table(period: float, delay: float, presets: tuple[ControllerParams, ...] = _PRESETS) -> str:
     """Text tables of the delay condition at period T [s] and loop delay D [s]: a·τ per channel
     (τ = D + T/2, stable if < π/2) and D_max [ms] of the sampled loop ('-': unstable at D = 0);
     a '*' marks a channel that the sampled model finds unstable at D."""
@@ -113,7 +146,7 @@ def delay_table(period: float, delay: float) -> str:
         _header(),
     ]
     dmax_lines = [f"max loop delay D_max [ms] of the sampled loop at T = {period:g} s", _header()]
-    for label, ch, k in _rows():
+    for label, ch, k in _rows(presets):
         cells, dcells = [], []
         for a in channel_rates(ch, k):
             d_max = max_loop_delay(a, period)
@@ -158,11 +191,27 @@ def main(argv: list[str] | None = None) -> int:
         metavar="D",
         help="loop transport delay [s] (telemetry + command latency, 2x one-way latency)",
     )
+    ap.add_argument(
+        "--params",
+        metavar="FILE",
+        action="append",
+        help="a controller parameter file or preset name instead of the shipped presets (repeatable)",
+    )
     args = ap.parse_args(argv)
-    print(stability_table(args.period))
+    try:
+        presets = tuple(resolve_params(p) for p in args.params or ())
+    except ParamsError as exc:
+        ap.error(str(exc))
+    from quadlink.control.limits import limits_table
+    from quadlink.model import NominalModel
+
+    print(stability_table(args.period, presets))
     if args.delay is not None:
         print()
-        print(delay_table(args.period, args.delay))
+        print(delay_table(args.period, args.delay, presets))
+    for p in presets or tuple(get_preset(n) for n in PRESET_NAMES):
+        print()
+        print(limits_table(NominalModel(), p, 1.0 / args.period))
     return 0
 
 
