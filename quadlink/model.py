@@ -89,17 +89,21 @@ class NominalModel:
 
     def relative_rotor_speed(self, u: np.ndarray | Sequence[float]) -> float:
         """Ω_r = −Ω1 + Ω2 − Ω3 + Ω4 [rad/s] of the gyroscopic term (Eq. 3.24/3.25), nominal."""
-        w1, w2, w3, w4 = self._speeds(*(float(v) for v in u))
+        u1, u2, u3, u4 = u.tolist() if isinstance(u, np.ndarray) else u
+        w1, w2, w3, w4 = self._speeds(u1, u2, u3, u4)
         return -w1 + w2 - w3 + w4
 
     def _speeds(self, u1: float, u2: float, u3: float, u4: float) -> tuple[float, float, float, float]:
         """Ω_i = sqrt(clip((A⁻¹U)_i, 0, Ω_max²)) with A⁻¹ precomputed (scalar math: one control step)."""
         top = self.omega_max * self.omega_max
-        out = []
-        for r0, r1, r2, r3 in self._alloc_inv:
-            w2 = r0 * u1 + r1 * u2 + r2 * u3 + r3 * u4
-            out.append(math.sqrt(min(max(w2, 0.0), top)))
-        return out[0], out[1], out[2], out[3]
+        r0, r1, r2, r3 = self._alloc_inv
+        sqrt = math.sqrt
+        return (
+            sqrt(min(max(r0[0] * u1 + r0[1] * u2 + r0[2] * u3 + r0[3] * u4, 0.0), top)),
+            sqrt(min(max(r1[0] * u1 + r1[1] * u2 + r1[2] * u3 + r1[3] * u4, 0.0), top)),
+            sqrt(min(max(r2[0] * u1 + r2[1] * u2 + r2[2] * u3 + r2[3] * u4, 0.0), top)),
+            sqrt(min(max(r3[0] * u1 + r3[1] * u2 + r3[2] * u3 + r3[3] * u4, 0.0), top)),
+        )
 
     @classmethod
     def from_toml(cls, path: str | Path) -> NominalModel:

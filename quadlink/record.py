@@ -128,14 +128,10 @@ class FlightRecord:
         r[0:3] = ref.pos
         r[3:6] = ref.vel
         r[6:9] = ref.acc
-        r[9], r[10], r[11] = ref.yaw, ref.yaw_rate, ref.yaw_acc
+        r[9:12] = (ref.yaw, ref.yaw_rate, ref.yaw_acc)
         b["u"][i] = out.u if out.u is not None else math.nan
         a = out.attitude
-        if a is not None:
-            att = b["att"][i]
-            att[0], att[1], att[2], att[3] = a.roll, a.pitch, a.yaw, a.thrust
-        else:
-            b["att"][i] = math.nan
+        b["att"][i] = (a.roll, a.pitch, a.yaw, a.thrust) if a is not None else math.nan
         b["saturated"][i] = out.saturated
         b["held"][i] = out.held
         diag: Mapping[str, Any] = out.diagnostics

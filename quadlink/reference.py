@@ -16,15 +16,17 @@ are in docs/thesis.md, "Reference trajectories".
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 
-@dataclass(frozen=True)
-class RefSample:
-    """The reference at one time: pos, vel, acc (3,) [m, m/s, m/s²] (NWU), yaw ψ_d [rad], ψ̇_d, ψ̈_d."""
+class RefSample(NamedTuple):
+    """The reference at one time: pos, vel, acc (3,) [m, m/s, m/s²] (NWU), yaw ψ_d [rad], ψ̇_d, ψ̈_d.
+
+    An immutable named tuple (built every control step: a tuple is the cheapest immutable record)."""
 
     pos: np.ndarray
     vel: np.ndarray
@@ -156,9 +158,10 @@ class YawPulse:
     wn: float = 2.0
 
     def yaw(self, t: float) -> tuple[float, float, float]:
-        a = prefilter_step(t - self.on, self.wn)
-        b = prefilter_step(t - self.off, self.wn) if self.off > self.on else (0.0, 0.0, 0.0)
-        return tuple(self.amplitude * (u - v) for u, v in zip(a, b, strict=True))  # type: ignore[return-value]
+        a0, a1, a2 = prefilter_step(t - self.on, self.wn)
+        b0, b1, b2 = prefilter_step(t - self.off, self.wn) if self.off > self.on else (0.0, 0.0, 0.0)
+        amp = self.amplitude
+        return amp * (a0 - b0), amp * (a1 - b1), amp * (a2 - b2)
 
 
 @dataclass(frozen=True)
@@ -173,17 +176,18 @@ class Reference:
 
     def sample(self, t: float) -> RefSample:
         """The reference at time t [s] (time since the start of the flight)."""
-        pos, vel, acc = np.zeros(3), np.zeros(3), np.zeros(3)
+        px = py = pz = vx = vy = vz = ax = ay = az = 0.0  # summed as floats: one array each at the end
         for part in self.parts:
-            p, v, a = part.xyz(t)
-            pos += p
-            vel += v
-            acc += a
+            (p0, p1, p2), (v0, v1, v2), (a0, a1, a2) = part.xyz(t)
+            px, py, pz = px + p0, py + p1, pz + p2
+            vx, vy, vz = vx + v0, vy + v1, vz + v2
+            ax, ay, az = ax + a0, ay + a1, az + a2
         y = yd = ydd = 0.0
         for part in self.yaw_parts:
-            a0, a1, a2 = part.yaw(t)
-            y, yd, ydd = y + a0, yd + a1, ydd + a2
-        return RefSample(pos, vel, acc, y, yd, ydd)
+            y0, y1, y2 = part.yaw(t)
+            y, yd, ydd = y + y0, yd + y1, ydd + y2
+        pva = np.array((px, py, pz, vx, vy, vz, ax, ay, az))  # one array; pos, vel, acc are views of it
+        return RefSample(pva[0:3], pva[3:6], pva[6:9], y, yd, ydd)
 
 
 def _thesis(altitude=2.0, radius=2.0, period=25.0, climb_rate=0.05, start=20.0, yaw_step=1.0, duration=100.0):
@@ -212,7 +216,13 @@ def _step(altitude=2.0, dx=1.0, dy=0.0, dz=0.0, start=8.0, yaw_step=0.0, duratio
     return Reference("step", duration, (Takeoff(altitude), Step(dx, dy, dz, start)), yaw)
 
 
-_BUILDERS = {"thesis": _thesis, "hover": _hover, "circle": _circle, "figure8": _figure8, "step": _step}
+_BUILDERS: dict[str, Callable[..., Reference]] = {
+    "thesis": _thesis,
+    "hover": _hover,
+    "circle": _circle,
+    "figure8": _figure8,
+    "step": _step,
+}
 REFERENCE_NAMES: tuple[str, ...] = tuple(_BUILDERS)
 
 

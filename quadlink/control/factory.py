@@ -134,7 +134,7 @@ def controller_factory(name: str) -> ControllerFactory:
             ) from None
     if not callable(obj):
         raise ControllerError(f"controller {name!r} ({where}) is not callable")
-    return obj  # type: ignore[no-any-return]
+    return obj
 
 
 def _check_controller(name: str, ctrl: Any) -> Controller:
@@ -147,7 +147,7 @@ def _check_controller(name: str, ctrl: Any) -> Controller:
         )
     if not isinstance(getattr(ctrl, "name", None), str):
         raise ControllerError(f"controller {name!r}: its controller has no name (str)")
-    return ctrl  # type: ignore[no-any-return]
+    return ctrl
 
 
 def make_controller(

@@ -38,7 +38,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any
@@ -91,6 +91,8 @@ class Normalisation:
     out_hi: float
     k_min: float
     k_max: float
+    _lo: tuple[float, float] = field(init=False, repr=False, compare=False, default=(0.0, 0.0))
+    _hi: tuple[float, float] = field(init=False, repr=False, compare=False, default=(0.0, 0.0))
 
     def __post_init__(self) -> None:
         lo = np.asarray(self.in_lo, dtype=float).reshape(2)
@@ -147,16 +149,28 @@ class MLP:
     """Feed-forward network: tanh hidden layers, linear output (MATLAB tansig/purelin).
 
     weights[i]: (n_out, n_in), biases[i]: (n_out,).  Shapes 2-16-16-1 (BP) or 2-16-1 (LM).
+    ``__call__`` evaluates a batch; :meth:`scalar` one input per control step, with the biases
+    folded into augmented weight matrices and preallocated buffers (one ``dot`` and one ``tanh``
+    per layer, no allocation), so an MLP object is not re-entrant (one per controller channel).
     """
 
     weights: tuple[np.ndarray, ...]
     biases: tuple[np.ndarray, ...]
+    _aug: tuple[np.ndarray, ...] = field(init=False, repr=False, compare=False, default=())
+    _bufs: tuple[np.ndarray, ...] = field(init=False, repr=False, compare=False, default=())
+    _outs: tuple[np.ndarray, ...] = field(init=False, repr=False, compare=False, default=())
 
     def __post_init__(self) -> None:
-        W0 = np.asarray(self.weights[0], dtype=float)
-        # column views for the single-sample path (one fused multiply-add per input)
-        object.__setattr__(self, "_w0a", W0[:, 0].copy())
-        object.__setattr__(self, "_w0b", W0[:, 1].copy())
+        # [W | b] per layer; per layer input a buffer [h, 1] (the first: [x0, x1, 1]); the hidden
+        # layers' outputs are written into the next buffer's first entries (views, no copies)
+        aug = tuple(
+            np.hstack([np.asarray(W, dtype=float), np.asarray(b, dtype=float).reshape(-1, 1)])
+            for W, b in zip(self.weights, self.biases, strict=True)
+        )
+        bufs = tuple(np.ones(a.shape[1]) for a in aug)
+        object.__setattr__(self, "_aug", aug[:-1] + (aug[-1][0].copy(),))
+        object.__setattr__(self, "_bufs", bufs)
+        object.__setattr__(self, "_outs", tuple(b[:-1] for b in bufs[1:]))
 
     def __call__(self, xn: np.ndarray) -> np.ndarray:
         """xn (N, 2) or (2,) normalised inputs → (N,) or scalar normalised output."""
@@ -169,28 +183,45 @@ class MLP:
         return h[..., 0]
 
     def scalar(self, x0: float, x1: float) -> float:
-        """Same as ``__call__`` for one normalised input (x0, x1), with fewer numpy calls."""
-        n = len(self.weights)
-        h = self._w0a * x0 + self._w0b * x1 + self.biases[0]
-        if n == 1:
-            return float(h[0])
-        h = np.tanh(h)
-        for i in range(1, n - 1):
-            h = np.tanh(self.weights[i] @ h + self.biases[i])
-        return float(self.weights[-1][0] @ h) + float(self.biases[-1][0])
+        """Same as ``__call__`` for one normalised input (x0, x1) (the per-step path)."""
+        aug, bufs = self._aug, self._bufs
+        x = bufs[0]
+        x[0] = x0
+        x[1] = x1
+        for w, h, nxt in zip(aug[:-1], self._outs, bufs[1:], strict=True):  # the hidden layers
+            w.dot(x, out=h)  # ndarray.dot: no __array_function__ dispatch (half the cost of np.dot)
+            np.tanh(h, out=h)
+            x = nxt
+        return float(aug[-1].dot(x))
 
 
 @dataclass(frozen=True)
 class RBF:
     """Gaussian RBF network: y = Σ_j w_j exp(−|x − c_j|² / (2 width²)) + bias.
 
-    centres (M, 2) and width in normalised input units; weights (M,).
+    centres (M, 2) and width in normalised input units; weights (M,).  :meth:`features_scalar` (the
+    per-step path) writes φ into a preallocated buffer with one ``dot``: −|x − c_j|²/(2w²) =
+    a·(|c_j|² − 2c_j·x + |x|²), a = −1/(2w²), as the row [−2a c_j0, −2a c_j1, a, a|c_j|²] times
+    [x0, x1, |x|², 1].
     """
 
     centres: np.ndarray
     width: float
     weights: np.ndarray
     bias: float
+    _rows: np.ndarray = field(init=False, repr=False, compare=False, default_factory=lambda: np.zeros((0, 4)))
+    _x: np.ndarray = field(init=False, repr=False, compare=False, default_factory=lambda: np.ones(4))
+    _phi: np.ndarray = field(init=False, repr=False, compare=False, default_factory=lambda: np.zeros(0))
+
+    def __post_init__(self) -> None:
+        c = np.asarray(self.centres, dtype=float)
+        a = -0.5 / (self.width * self.width)
+        rows = np.column_stack(
+            [-2.0 * a * c[:, 0], -2.0 * a * c[:, 1], np.full(len(c), a), a * (c * c).sum(axis=1)]
+        )
+        object.__setattr__(self, "_rows", rows)
+        object.__setattr__(self, "_x", np.ones(4))
+        object.__setattr__(self, "_phi", np.zeros(len(c)))
 
     def features(self, xn: np.ndarray) -> np.ndarray:
         """xn (N, 2) or (2,) → φ (N, M) or (M,), each in (0, 1]."""
@@ -198,24 +229,22 @@ class RBF:
         d2 = np.sum((xn[..., None, :] - self.centres) ** 2, axis=-1)
         return np.exp(-0.5 * d2 / (self.width * self.width))
 
-    def __post_init__(self) -> None:
-        c = np.asarray(self.centres, dtype=float)
-        object.__setattr__(self, "_c0", c[:, 0].copy())
-        object.__setattr__(self, "_c1", c[:, 1].copy())
-        object.__setattr__(self, "_inv2w2", -0.5 / (self.width * self.width))
-
     def __call__(self, xn: np.ndarray) -> np.ndarray:
         return self.features(xn) @ self.weights + self.bias
 
     def features_scalar(self, x0: float, x1: float) -> np.ndarray:
-        """φ (M,) for one normalised input (x0, x1)."""
-        d0 = self._c0 - x0
-        d1 = self._c1 - x1
-        return np.exp((d0 * d0 + d1 * d1) * self._inv2w2)
+        """φ (M,) for one normalised input (x0, x1), in (0, 1] up to rounding.  The array is a buffer
+        the next call overwrites (copy it to keep it)."""
+        x, phi = self._x, self._phi
+        x[0] = x0
+        x[1] = x1
+        x[2] = x0 * x0 + x1 * x1
+        self._rows.dot(x, out=phi)
+        return np.exp(phi, out=phi)
 
     def scalar(self, x0: float, x1: float) -> float:
         """Same as ``__call__`` for one normalised input."""
-        return float(self.features_scalar(x0, x1) @ self.weights) + self.bias
+        return float(self.features_scalar(x0, x1).dot(self.weights)) + self.bias
 
 
 # ----------------------------------------------------------------------------------------------
@@ -317,6 +346,7 @@ class OnlineRBFGain:
         self.channel = channel
         self.w0 = np.clip(w0, 0.0, params.w_max)
         self.w = self.w0.copy()
+        self._leak: tuple[float, np.ndarray] = (math.nan, self.w0)  # (dt, dt·Γσ·ŵ₀) of the last dt
 
     def reset(self) -> None:
         """Back to the offline weights ŵ₀."""
@@ -325,16 +355,26 @@ class OnlineRBFGain:
     def update(self, t: float, dt: float, e: float, edot: float, s: float, u_l: float) -> float:
         """One adaptation step, then k [channel units]; always finite, η ≤ k ≤ k_max."""
         p = self.params
-        if not all(math.isfinite(v) for v in (e, edot, s, dt)):
+        if not (math.isfinite(e) and math.isfinite(edot) and math.isfinite(s) and math.isfinite(dt)):
             return p.k_max
         phi = self.rbf.features_scalar(*self.norm.inputs_scalar(e, edot))
-        raw = p.eta + float(self.w @ phi)
+        w = self.w
+        raw = p.eta + float(w.dot(phi))
         k = min(raw, p.k_max)
+        # ŵ ← clip(ŵ + dt·Γ(φ|s| − σ(ŵ − ŵ₀)), 0, w_max), in place:
+        #   ŵ·(1 − dt·Γσ) + dt·Γσ·ŵ₀ + dt·Γ|s|·φ
+        a = max(dt, 0.0) * p.gamma
+        if self._leak[0] != dt:
+            self._leak = (dt, (a * p.sigma) * self.w0)
+        w *= 1.0 - a * p.sigma
+        w += self._leak[1]
         # Projection on the gain (anti-windup): while the estimate is at or above k_max the clip
         # discards any further growth, so only the leakage acts and ŵ cannot wind up.
-        growth = phi * abs(s) if raw < p.k_max else 0.0
-        w = self.w + max(dt, 0.0) * p.gamma * (growth - p.sigma * (self.w - self.w0))
-        self.w = np.clip(w, 0.0, p.w_max)  # projection onto the box
+        if raw < p.k_max:
+            phi *= a * abs(s)  # φ is the RBF's scratch buffer, not needed any more
+            w += phi
+        np.maximum(w, 0.0, out=w)  # projection onto the box
+        np.minimum(w, p.w_max, out=w)
         return k
 
 

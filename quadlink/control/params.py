@@ -288,7 +288,7 @@ class ControllerParams:
         out: Any = self
         for key, value in values.items():
             out = _replace_path(out, key.split("."), value, key)
-        return out  # type: ignore[no-any-return]
+        return out
 
     def with_mu(
         self, mu: Six | tuple[float, ...], families: tuple[str, ...] = ("smc", "asmc")
@@ -482,7 +482,7 @@ def params_from_mapping(data: Mapping[str, Any]) -> ControllerParams:
         if base_name not in PRESET_NAMES:
             raise ParamsError(f"base: unknown preset {base_name!r}; valid: {', '.join(PRESET_NAMES)}")
         base = get_preset(base_name)
-    return _from_table(ControllerParams, dict(data), "", base)  # type: ignore[no-any-return]
+    return _from_table(ControllerParams, dict(data), "", base)
 
 
 def load_params(path: str | Path) -> ControllerParams:
