@@ -39,8 +39,8 @@ class _TraceRecord:
 
 def plot_errors(recs: dict[str, _TraceRecord], path: Path) -> Path:
     """e_x, e_y, e_z [m] and e_ψ [rad] (actual − reference) of every controller against time."""
-    plt = plots._pyplot()
-    fig, axes = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
+    fig = plots.new_figure((9, 10))
+    axes = fig.subplots(4, 1, sharex=True)
     cols = [(0, 0, "e_x [m]"), (2, 1, "e_y [m]"), (4, 2, "e_z [m]"), (10, 9, "e_ψ [rad]")]
     styles = ("k-", "b-", "g-", "m-", "c-", "y-")
     for ax, (si, ri, label) in zip(axes, cols, strict=True):
@@ -56,7 +56,7 @@ def plot_errors(recs: dict[str, _TraceRecord], path: Path) -> Path:
     first = next(iter(recs.values()))
     fig.suptitle(f"Tracking errors — {first.meta['traj']}")
     fig.tight_layout()
-    return plots._save(fig, plt, path)
+    return plots.save(fig, path)
 
 
 def plot_scenario(scenario: str, results: list[RunResult], out_dir: Path) -> list[Path]:
@@ -74,5 +74,4 @@ def plot_scenario(scenario: str, results: list[RunResult], out_dir: Path) -> lis
         plot_errors(recs, d / f"{scenario}_errors.png"),
         plots.plot_inputs(recs, d / f"{scenario}_inputs.png"),
         plots.plot_path3d(recs, d / f"{scenario}_path3d.png"),
-        plots.plot_gains(recs, d / f"{scenario}_gains.png"),
-    ]
+    ] + [p for p in (plots.plot_gains(recs, d / f"{scenario}_gains.png"),) if p is not None]

@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 
 from gains.experiments.discrete_stability import DelayedPort
+from gains.experiments.thesis_verbatim import ROWS as VERBATIM_ROWS
+from gains.experiments.thesis_verbatim import fly, summarise
 from gains.inprocess import InProcessPort, simulate
 from quadlink.control import get_preset, make_controller
 from quadlink.control.stability import channel_rates, max_loop_delay
@@ -72,19 +74,46 @@ def _attitude_chatter(rec):
     return np.mean(np.sign(s[1:]) != np.sign(s[:-1]))
 
 
-@pytest.mark.parametrize("ctrl", ["smc", "asmc"])
-def test_thesis_preset_unstable_at_250hz_digital_stable(ctrl):
-    # Tables 4.2/4.3 at T = 4 ms on the circle: SMC's attitude loop rings (T·k/ε ≈ 484: s flips
-    # sign every other step); ASMC's position loop (T·(μ1 + η/ε) ≈ 1.23, λ ≈ 308 s⁻¹ against an
-    # inner loop of β4 = 5.5 s⁻¹) loses the cascade's time-scale separation.  Both leave the path.
-    cfg = SimConfig(dt=FAST)
-    bad = simulate(ctrl, "circle", sim_config=cfg, duration=20.0, preset="thesis")
-    good = simulate(ctrl, "circle", sim_config=cfg, duration=20.0, preset="digital")
-    e_bad, e_good = _max_err(bad), _max_err(good)
-    assert e_bad[:2].max() > 2.0, e_bad
-    if ctrl == "smc":
-        assert _attitude_chatter(bad) > 0.3
-    assert e_good.max() < 0.03 and _attitude_chatter(good) < 0.05
+# Finding 1 in the thesis's own conditions (ideal actuators, no input clamp, lumped disturbance × 0.15;
+# gains.experiments.thesis_verbatim prints the full table, docs/thesis.md quotes it).
+VERBATIM = {r.name: r for r in VERBATIM_ROWS}
+ROTOR_TORQUE = 1.98  # |U2| the nominal rotors can give [N·m] (input_limits)
+
+
+def test_table_4_2_smc_is_a_relay_even_at_the_thesis_step():
+    # T·k/ε = 1e-4 · 363/0.003 ≈ 12 > 2 on φ, θ: even at the thesis's 1e-4 s step, Table 4.2's SMC is a
+    # sampled relay (s_4, s_5 outside the boundary layer, flipping sign, torques far beyond the rotors'),
+    # while Table 4.3's ASMC (T·(μ + η/ε) ≈ 0.03) stays inside it.
+    smc = summarise(fly(VERBATIM["smc-1e-4"], 1.0, "hover"), t_from=0.3)
+    asmc = summarise(fly(VERBATIM["asmc-1e-4"], 1.0, "hover"), t_from=0.3)
+    assert smc.flips > 0.3 and smc.outside > 0.8 and smc.max_u2 > 10 * ROTOR_TORQUE, smc
+    assert asmc.flips < 0.02 and asmc.outside < 0.02 and asmc.max_u2 < ROTOR_TORQUE, asmc
+    assert max(smc.max_err[:3]) < 1e-3 and max(asmc.max_err[:3]) < 1e-3  # ideal actuators absorb the relay
+
+
+def test_table_4_3_asmc_flies_verbatim_at_250hz_with_the_30rad_filter():
+    # T·(μ1 + η/ε) = 0.004 · (8 + 300) ≈ 1.2 < 2: Table 4.3 flies at 250 Hz with the 30 rad/s command
+    # filter; what fails is the 300 rad/s filter (ω_n·T = 1.2: φ̈_d = ω_n²(u − y) amplifies the switching).
+    good = summarise(fly(VERBATIM["asmc-250"], 6.0))
+    bad = summarise(fly(VERBATIM["asmc-250-wn300"], 6.0))
+    assert max(good.max_err) < 0.01 and good.held == 0, good
+    assert max(bad.max_err[:3]) > 0.5, bad
+
+
+def test_table_4_2_smc_holds_yaw_with_ideal_actuators():
+    # With ideal actuators and no clamp Table 4.2 holds the heading through a 1 rad yaw step to
+    # millirad; with the nominal rotor limits (clamp + mixer) its yaw torque Iz·k6 saturates and the
+    # heading lags by a large fraction of the step.
+    ref = make_reference("step", dx=0.0, yaw_step=1.0, start=0.3, duration=2.5)
+    ideal = summarise(fly(VERBATIM["smc-1e-4"], 2.5, ref), t_from=0.3)
+    rotors = summarise(fly(VERBATIM["smc-1e-4-rotors"], 2.5, ref), t_from=0.3)
+    assert ideal.max_err[3] < 5e-3 and rotors.max_err[3] > 0.1, (ideal, rotors)
+
+
+def test_digital_preset_does_not_ring_at_250hz():
+    for ctrl in ("smc", "asmc"):
+        rec = simulate(ctrl, "circle", sim_config=SimConfig(dt=FAST), duration=20.0, preset="digital")
+        assert _max_err(rec).max() < 0.03 and _attitude_chatter(rec) < 0.05
 
 
 def test_deterministic():
