@@ -213,12 +213,14 @@ class STSMCParams:
     k1: Six = _doc("lambda of -lambda*|s|^(1/2)*sign(s) [(s-units)^(1/2)/s]")
     k2: Six = _doc("alpha of w' = -alpha*sign(s) [m/s^3 | rad/s^3]")
     w_max: Six = _doc("bound of the integral term |w| [m/s^2 | rad/s^2] (anti-windup)")
+    layer: Six = _doc("boundary layer delta of the sampled law [m/s | rad/s] (super_twisting.layer_width)")
 
     def __post_init__(self) -> None:
         _vector(self, "beta", CHANNELS, strict=True)
         _vector(self, "k1", CHANNELS, strict=True)
         _vector(self, "k2", CHANNELS, strict=True)
         _vector(self, "w_max", CHANNELS, strict=True)
+        _vector(self, "layer", CHANNELS)
 
 
 @dataclass(frozen=True, slots=True)
@@ -309,7 +311,7 @@ class ControllerParams:
         abpsmc, almsmc, arbfsmc   networks.output_scale × level
         arbfsmc-online networks.online_gamma_scale × level
         stsmc          k1 × √level, k2 × level (the disturbance-rate bound C × level, Levant's
-                       condition k1² ≥ 4C(k2 + C)/(k2 − C) keeps holding)
+                       condition k1² ≥ 4C(k2 + C)/(k2 − C) keeps holding; the layer δ is fixed)
         se3            bandwidth × level: kx, kR × level², kv, kw × level
         ============== ======================================================================
         """

@@ -16,28 +16,24 @@ k1² ≥ 4C(k2 + C)/(k2 − C) give s = ṡ = 0 in finite time (Levant 1993); w 
 integral term is the disturbance estimate), and the command u is continuous — the discontinuity
 sits behind the integrator.  :func:`levant_gains` gives (k1, k2) from C.
 
-Sampled-data form (control period T = dt of the step, command held).  Near s = 0 the local gain
-k1/(2√|s|) of the square-root term is unbounded, so any loop delay turns it into a limit cycle: the
-sampling alone gives a period-2 oscillation of amplitude ≈ (k1·T/2)², and the position channels,
-which act through the command filter's lag 2/ω_n (plus T/2 of hold), oscillate at a few hertz with
-the attitude swinging by degrees (measured: ``tests/test_control_laws.py::
-test_super_twisting_layer_removes_the_limit_cycle``).  So inside a layer |s| < δ both
-discontinuous functions are replaced by their continuous extensions, |s|^(1/2)·sign(s) → s/√δ and
-sign(s) → s/δ, with √δ chosen so that the local gain a = k1/√δ meets the same criteria as the SMC
-channels' boundary layer (:mod:`quadlink.control.limits`): a·T ≤ P = 0.5 (discrete) and, with a
-channel lag τ (x, y: 2/ω_n; z, φ, θ, ψ: 0), a·(τ + T/2) ≤ π/4 (separation):
-
-    √δ = k1·max(T/P, (τ + T/2)/(π/4))
-
-It tends to the exact law as T, τ → 0.  Inside the layer the position channels become a PI law on s
-whose gains do not depend on C (k1/√δ and k2/δ are fixed by the lag): what the lagged position loop
-can use, whatever the disturbance bound.
+Sampled-data form (control period T, command held).  Near s = 0 the local gain k1/(2√|s|) of the
+square-root term is unbounded, so any loop delay turns it into a limit cycle: the sampling alone
+gives a period-2 oscillation of amplitude ≈ (k1·T/2)², and the position channels, which act through
+the command filter's lag 2/ω_n (plus T/2 of hold), oscillate at a few hertz with the attitude
+swinging by degrees (``tests/test_control_baselines.py::test_super_twisting_layer_removes_the_limit_cycle``).
+So inside a boundary layer |s| < δ (``[stsmc] layer``) both discontinuous functions are replaced by
+their continuous extensions, |s|^(1/2)·sign(s) → s/√δ and sign(s) → s/δ: inside it the channel is a
+PI law on s with gains a = k1/√δ and k2/δ, outside it Levant's algorithm, and δ → 0 is the exact law:
 
     w[n] = clip(w[n−1] − T·k2·σ(s[n−1]), −w_max, w_max),   v[n] = −k1·ρ(s[n]) + w[n]
     ρ(s) = |s|^(1/2) sign(s) (|s| ≥ δ), s/√δ (|s| < δ);   σ(s) = sign(s) (|s| ≥ δ), s/δ (|s| < δ)
 
 w uses the σ applied during the past period; the clip is an anti-windup bound (w need never exceed
-the largest disturbance the channel can cancel).  Outside the layer this is Levant's algorithm.
+the largest disturbance the channel can cancel).  :func:`layer_width` gives the δ at which a meets
+the SMC channels' boundary-layer criteria (:mod:`quadlink.control.limits`): a·T ≤ 0.5 (discrete)
+and, for a channel acting through a lag τ (x, y: 2/ω_n), a·(τ + T/2) ≤ π/4 (separation); the
+presets use it at 250 Hz.  δ is fixed, so the aggressiveness knob (k1 × √c, k2 × c) moves a and
+k2/δ too — and beyond the criteria brings the limit cycle back, the trade-off a gain front shows.
 
 Units: s in m/s (x, y, z) or rad/s (φ, θ, ψ); k1 [(s-units)^(1/2)/s], k2 and C [s-units/s²],
 w, w_max [s-units/s] (accelerations).  ``ChannelOutput.k`` reports |w| (the law has no switching
@@ -67,15 +63,16 @@ def levant_gains(c: float, ratio: float = 2.0) -> tuple[float, float]:
 class SuperTwistingChannel:
     """One super-twisting channel (a :class:`~quadlink.control.api.ChannelLaw`); state: w, σ(s)."""
 
-    __slots__ = ("beta", "k1", "k2", "w_max", "lag", "w", "_sign")
+    __slots__ = ("beta", "k1", "k2", "w_max", "layer", "root_layer", "w", "_sign")
 
-    def __init__(self, beta: float, k1: float, k2: float, w_max: float, lag: float = 0.0) -> None:
+    def __init__(self, beta: float, k1: float, k2: float, w_max: float, layer: float = 0.0) -> None:
         for key, v in (("beta", beta), ("k1", k1), ("k2", k2), ("w_max", w_max)):
             if not (math.isfinite(v) and v > 0):
                 raise ParamsError(f"super-twisting {key} must be a finite number > 0, got {v!r}")
-        if not (math.isfinite(lag) and lag >= 0):
-            raise ParamsError(f"super-twisting lag must be a finite number >= 0 [s], got {lag!r}")
-        self.beta, self.k1, self.k2, self.w_max, self.lag = beta, k1, k2, w_max, lag
+        if not (math.isfinite(layer) and layer >= 0):
+            raise ParamsError(f"super-twisting layer must be a finite number >= 0, got {layer!r}")
+        self.beta, self.k1, self.k2, self.w_max, self.layer = beta, k1, k2, w_max, layer
+        self.root_layer = math.sqrt(layer)
         self.reset()
 
     def reset(self) -> None:
@@ -86,25 +83,31 @@ class SuperTwistingChannel:
         self, t: float, dt: float, e: float, edot: float, ref_acc: float, f: float, g: float
     ) -> ChannelOutput:
         """Step the channel (module docstring).  dt [s] since the previous call (0 on the first)."""
-        k1 = self.k1
         if dt > 0.0:
             w = self.w - dt * self.k2 * self._sign
             self.w = min(max(w, -self.w_max), self.w_max)
         s = edot + self.beta * e  # Eq. 4.2
-        root_delta = k1 * max(dt / DISCRETE_PRODUCT, (self.lag + 0.5 * dt) / SEPARATION_PHASE)  # √δ
         a = abs(s)
-        if a >= root_delta * root_delta and a > 0.0:
+        if a >= self.layer and a > 0.0:
             sign = 1.0 if s > 0.0 else -1.0
             rho = math.sqrt(a) * sign
-        elif a > 0.0:  # |s| < δ (δ > 0): the continuous extensions s/√δ and s/δ
-            rho = s / root_delta
-            sign = rho / root_delta
+        elif a > 0.0:  # |s| < δ: the continuous extensions s/√δ and s/δ
+            rho = s / self.root_layer
+            sign = rho / self.root_layer
         else:
             rho = sign = 0.0
         self._sign = sign
         u_l = (ref_acc - self.beta * edot - f) / g  # equivalent control (Eq. 4.10 without μ)
-        v = -k1 * rho + self.w
+        v = -self.k1 * rho + self.w
         return ChannelOutput(u_l + v / g, u_l, abs(self.w), s, e, edot)
+
+
+def layer_width(k1: float, rate: float, lag: float = 0.0) -> float:
+    """δ [s-units] at which the layer's local gain a = k1/√δ meets a·T ≤ 0.5 and a·(lag + T/2) ≤ π/4
+    at control rate ``rate`` [Hz] (the larger of the two δ)."""
+    period = 1.0 / rate
+    root = k1 * max(period / DISCRETE_PRODUCT, (lag + 0.5 * period) / SEPARATION_PHASE)
+    return root * root
 
 
 def stsmc(model: NominalModel, params: ControllerParams, **kw: Any) -> Any:
@@ -113,7 +116,5 @@ def stsmc(model: NominalModel, params: ControllerParams, **kw: Any) -> Any:
 
     _no_options("stsmc", kw)
     p = params.stsmc
-    lag = 2.0 / params.cmd_filter_wn  # the position channels act through the command filter
-    lags = (lag, lag, 0.0, 0.0, 0.0, 0.0)
-    laws = [SuperTwistingChannel(*c) for c in zip(p.beta, p.k1, p.k2, p.w_max, lags, strict=True)]
+    laws = [SuperTwistingChannel(*c) for c in zip(p.beta, p.k1, p.k2, p.w_max, p.layer, strict=True)]
     return cascade("stsmc", model, params, laws)
