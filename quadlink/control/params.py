@@ -30,6 +30,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, is_dataclass, replace
 from importlib import resources
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any, get_args, get_origin, get_type_hints
 
 from quadlink._toml import read_toml
@@ -254,6 +255,10 @@ class ControllerParams:
     networks: NetworkParams = _doc("network gains")
     stsmc: STSMCParams = _doc("super-twisting SMC")
     se3: SE3Params = _doc("SE(3) geometric controller")
+    plugins: Mapping[str, Mapping[str, Any]] = field(
+        default_factory=lambda: MappingProxyType({}),
+        metadata={"doc": "free-form tables [plugins.NAME] for third-party controllers (optional)"},
+    )
 
     def __post_init__(self) -> None:
         for key in ("name", "description"):
@@ -267,6 +272,7 @@ class ControllerParams:
         _scalar(self, "u1_min_frac", strict=True, hi=1.0 + 1e-12)
         if not isinstance(self.input_clamp, bool):
             raise ParamsError(f"input_clamp must be true or false, got {self.input_clamp!r}")
+        object.__setattr__(self, "plugins", _plugin_tables(self.plugins))
         for key, cls in (
             ("smc", SMCParams),
             ("asmc", AdaptiveParams),
@@ -366,7 +372,7 @@ class ControllerParams:
 def _fmt(v: Any) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
-    if isinstance(v, float):
+    if isinstance(v, (int, float)):
         return repr(v)
     if isinstance(v, str):
         return json.dumps(v, ensure_ascii=False)
@@ -375,10 +381,33 @@ def _fmt(v: Any) -> str:
     raise TypeError(f"cannot write {v!r} as TOML")
 
 
+def _plugin_tables(value: Any) -> Mapping[str, Mapping[str, Any]]:
+    """``plugins`` as read-only tables of TOML scalars and lists of scalars (ParamsError otherwise)."""
+    if not isinstance(value, Mapping):
+        raise ParamsError(f"plugins must be a table of tables, got {value!r}")
+    out = {}
+    for name, table in value.items():
+        if not isinstance(name, str) or not isinstance(table, Mapping):
+            raise ParamsError(f"[plugins.{name}] must be a table")
+        for key, v in table.items():
+            items = v if isinstance(v, (list, tuple)) else [v]
+            if not all(isinstance(x, (bool, int, float, str)) for x in items):
+                raise ParamsError(f"[plugins.{name}] {key}: only numbers, booleans, strings, lists of them")
+        out[name] = MappingProxyType({k: tuple(v) if isinstance(v, list) else v for k, v in table.items()})
+    return MappingProxyType(out)
+
+
+def _key(name: str) -> str:
+    return name if name.replace("_", "").replace("-", "").isalnum() and name.isascii() else json.dumps(name)
+
+
 def _emit(obj: Any, prefix: str, lines: list[str]) -> None:
     nested = []
     for f in fields(obj):
         v = getattr(obj, f.name)
+        if f.name == "plugins" and not prefix:
+            nested += [(f"plugins.{_key(n)}", dict(t)) for n, t in v.items()]
+            continue
         if is_dataclass(v):
             nested.append((f.name, v))
             continue
@@ -387,7 +416,10 @@ def _emit(obj: Any, prefix: str, lines: list[str]) -> None:
     for name, v in nested:
         key = f"{prefix}{name}"
         lines += ["", f"[{key}]"]
-        _emit(v, key + ".", lines)
+        if isinstance(v, dict):  # a plug-in's free-form table
+            lines += [f"{_key(k)} = {_fmt(x)}" for k, x in v.items()]
+        else:
+            _emit(v, key + ".", lines)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -464,6 +496,8 @@ def _from_table(cls: Any, data: Any, table: str, base: Any) -> Any:
                 values[name] = getattr(base, name)
             else:
                 raise ParamsError(f'missing table [{sub}] (or start the file with base = "digital")')
+        elif name == "plugins" and not table:
+            values[name] = data.get(name, getattr(base, name) if base is not None else {})
         elif name in data:
             values[name] = _convert(data[name], hint, _where(table, name))
         elif base is not None:
