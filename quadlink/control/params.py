@@ -402,7 +402,7 @@ def _key(name: str) -> str:
 
 
 def _emit(obj: Any, prefix: str, lines: list[str]) -> None:
-    nested = []
+    nested: list[tuple[str, Any]] = []
     for f in fields(obj):
         v = getattr(obj, f.name)
         if f.name == "plugins" and not prefix:

@@ -84,8 +84,8 @@ class TemplateController:
 
     def _hold(self) -> ControlOutput:
         """The last good command (hover if none), marked held: the input was not usable."""
-        if self._last is not None and self._last.u is not None:
-            last = self._last
+        last = self._last
+        if last is not None and last.u is not None:
             return ControlOutput(last.u.copy(), last.attitude, last.diagnostics, saturated=False, held=True)
         hover = self.model.hover_thrust
         return ControlOutput(
