@@ -24,6 +24,7 @@ from quadlink.control import (
     make_controller,
 )
 from quadlink.control.factory import controller_factory
+from quadlink.control.params import ParamsError, get_preset
 from quadlink.model import NominalModel
 from quadlink.reference import make_reference
 
@@ -144,3 +145,24 @@ def test_broken_plugin_never_breaks_help(plugin_site):
         [sys.executable, "-m", "quadlink", "fly", "--help"], env=env, capture_output=True, text=True
     )
     assert r.returncode == 0 and "Traceback" not in r.stderr and "broken-import" in r.stdout
+
+
+def test_network_weight_sets(monkeypatch, tmp_path):
+    from quadlink.control.networks import WeightsError, weights_dir
+
+    assert weights_dir("digital").name == "digital" and weights_dir("thesis").name == "thesis"
+    digital = make_controller("abpsmc")  # the digital set ships
+    k = [g.update(0.0, 0.0, 0.05, 0.01, 0.0, 0.0) for g in digital.gains]
+    scaled = make_controller("abpsmc", params=get_preset("digital").scaled("abpsmc", 2.0))
+    k2 = [g.update(0.0, 0.0, 0.05, 0.01, 0.0, 0.0) for g in scaled.gains]
+    assert k2 == pytest.approx([2 * v for v in k])  # [networks] output_scale
+    if not (weights_dir("thesis") / "bp.npz").is_file():  # until the thesis set is trained
+        with pytest.raises(WeightsError, match="weight set 'thesis' has no bp networks") as exc:
+            make_controller("abpsmc", params="thesis")
+        assert "\n" not in str(exc.value)
+    with pytest.raises(ParamsError, match="weights must be one of digital, thesis"):
+        get_preset("digital").with_values({"networks.weights": "mine"})
+    monkeypatch.setenv("QUADLINK_WEIGHTS_DIR", str(tmp_path))  # overrides the set's directory
+    assert weights_dir("thesis") == tmp_path
+    with pytest.raises(WeightsError, match=str(tmp_path)):
+        make_controller("almsmc")
