@@ -100,8 +100,8 @@ def test_super_twisting_converges_and_estimates_the_disturbance():
 def test_presets_layer_is_the_criterion_at_250hz():
     for name in ("digital", "thesis"):
         st = get_preset(name).stsmc
-        lag = 2.0 / get_preset("digital").cmd_filter_wn
-        want = [layer_width(k1, 250.0, lag if i < 2 else 0.0) for i, k1 in enumerate(st.k1)]
+        wn = get_preset("digital").cmd_filter_wn
+        want = [layer_width(k1, 250.0, wn if i < 2 else None) for i, k1 in enumerate(st.k1)]
         np.testing.assert_allclose(st.layer, want, rtol=1e-3)
 
 
@@ -112,9 +112,9 @@ def test_super_twisting_layer_removes_the_limit_cycle():
     p = get_preset("digital")
     m = NominalModel()
 
-    def fly(lag: float) -> FlightRecord:
+    def fly(wn: float | None) -> FlightRecord:
         st = p.stsmc
-        layers = [layer_width(k1, 250.0, lag if i < 2 else 0.0) for i, k1 in enumerate(st.k1)]
+        layers = [layer_width(k1, 250.0, wn if i < 2 else None) for i, k1 in enumerate(st.k1)]
         laws = [SuperTwistingChannel(*c) for c in zip(st.beta, st.k1, st.k2, st.w_max, layers, strict=True)]
         from gains.inprocess import InProcessPort
         from sim_vehicle.dynamics import Vehicle
@@ -125,7 +125,7 @@ def test_super_twisting_layer_removes_the_limit_cycle():
         )
         return run(cascade("st", m, p, laws), make_reference("hover"), port, 8.0)
 
-    bare, layered = fly(0.0), fly(2.0 / p.cmd_filter_wn)
+    bare, layered = fly(None), fly(p.cmd_filter_wn)
     tv = [compute_metrics(r, t_from=4.0).inputs["U2"].chattering for r in (bare, layered)]
     swing = [np.abs(r.state[r.t > 4.0, 7]).max() for r in (bare, layered)]  # max |φ̇| [rad/s]
     assert tv[0] > 100 * tv[1] and swing[0] > 10 * swing[1], (tv, swing)

@@ -6,11 +6,12 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from quadlink.control import make_controller
 from quadlink.control.cascade import input_limits
-from quadlink.control.limits import DISCRETE_PRODUCT, SEPARATION_PHASE, inner_loop_lag, physical_gain_limits
+from quadlink.control.limits import DISCRETE_PRODUCT, physical_gain_limits, separation_rate
 from quadlink.control.params import (
     PRESET_NAMES,
     TABLE_4_3_MU,
@@ -149,12 +150,19 @@ def test_physical_gain_limits():
     assert lim["phi"].bounds["torque"] == pytest.approx(u[1] / m.Ix)
     assert lim["psi"].bounds["torque"] == pytest.approx(u[3] / m.Iz)
     assert lim["phi"].bounds["discrete"] == pytest.approx(0.5 * DISCRETE_PRODUCT * 250.0)
-    tau = inner_loop_lag(d, 250.0)
-    assert tau == pytest.approx(2 / 30 + 0.002)
-    assert lim["x"].bounds["separation"] == pytest.approx(0.5 * SEPARATION_PHASE / tau)
+    a_sep = separation_rate(30.0, 250.0)
+    assert lim["x"].bounds["separation"] == pytest.approx(0.5 * a_sep)
+    # a_sep: phase margin 45° of (a/s)·ω_n²/(s + ω_n)²·e^(−sT/2) at its crossover
+    w = np.logspace(-1, 3, 200001)
+    loop = a_sep / (1j * w) * 900.0 / (1j * w + 30.0) ** 2 * np.exp(-1j * w * 0.002)
+    wc = w[np.argmin(np.abs(np.abs(loop) - 1.0))]
+    margin = math.pi + np.angle(a_sep / (1j * wc) * 900.0 / (1j * wc + 30.0) ** 2 * np.exp(-1j * wc * 0.002))
+    assert margin == pytest.approx(math.pi / 4, abs=2e-3)
+    assert separation_rate(30.0, 1e9, margin=0.0) == pytest.approx(60.0, rel=1e-6)  # 2·ω_n as T → 0
     assert math.isinf(lim["z"].bounds["separation"])
     reasons = [lim[c].reason for c in ("x", "y", "z", "phi", "theta", "psi")]
-    assert reasons == ["separation", "separation", "thrust", "discrete", "discrete", "torque"]
+    assert reasons == ["tilt", "tilt", "thrust", "discrete", "discrete", "torque"]
+    assert lim["x"].bounds["separation"] < 1.05 * lim["x"].bounds["tilt"]  # the two nearly coincide
     # the digital preset's adaptive k_max comes from these limits (rounded down), not from k_SMC
     for c, kmax in zip(("x", "y", "z", "phi", "theta", "psi"), d.asmc.tracking.k_max, strict=True):
         assert 0.95 * lim[c].k_max <= kmax <= lim[c].k_max, c

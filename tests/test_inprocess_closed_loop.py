@@ -14,6 +14,7 @@ from gains.experiments.thesis_verbatim import ROWS as VERBATIM_ROWS
 from gains.experiments.thesis_verbatim import fly, summarise
 from gains.inprocess import InProcessPort, simulate
 from quadlink.control import get_preset, make_controller
+from quadlink.control.limits import separation_rate
 from quadlink.control.stability import channel_rates, max_loop_delay
 from quadlink.loop import Observation, run
 from quadlink.metrics import compute_metrics, tracking_errors
@@ -114,6 +115,25 @@ def test_digital_preset_does_not_ring_at_250hz():
     for ctrl in ("smc", "asmc"):
         rec = simulate(ctrl, "circle", sim_config=SimConfig(dt=FAST), duration=20.0, preset="digital")
         assert _max_err(rec).max() < 0.03 and _attitude_chatter(rec) < 0.05
+
+
+def test_separation_bound_predicts_the_position_limit_cycle():
+    # docs/thesis.md, finding 1: the position channel's boundary-layer loop a = μ + k/ε acts through
+    # the command filter ω_n²/(s + ω_n)²; without phase margin it is unstable beyond a ≈ 2ω_n (the
+    # zero-margin separation_rate).  Digital SMC with k_x = k_y at 0.75× and 1.5× that bound.
+    d = get_preset("digital")
+    k_lim = d.smc.eps[0] * separation_rate(d.cmd_filter_wn, 250.0, margin=0.0)
+    out = {}
+    for f in (0.75, 1.5):
+        k = f * k_lim
+        p = d.with_values({"smc.k": (k, k, *d.smc.k[2:])})
+        cfg = SimConfig(dt=FAST, disturbance="thesis", seed=3)
+        rec = simulate("smc", "circle", sim_config=cfg, duration=20.0, preset=p, log_disturbance=False)
+        out[f] = (_max_err(rec, 5.0)[:2].max(), compute_metrics(rec, t_from=5.0).inputs["U2"].chattering)
+    (e_in, tv_in), (e_out, tv_out) = out[0.75], out[1.5]
+    assert e_in < 0.01 and e_out > 0.1 and tv_out > 100 * tv_in, out
+    # the physical k_max of the digital preset (45° margin, and the tilt limit) lies well inside
+    assert get_preset("digital").asmc.tracking.k_max[0] < 0.3 * k_lim
 
 
 def test_deterministic():

@@ -14,10 +14,14 @@ can actually use.
   and still stable with two periods of loop delay (Levin–May bound 2·sin(π/10) ≈ 0.62,
   :func:`quadlink.control.stability.max_whole_period_delay`).
 * **separation** (x, y only) — the position loop acts through the attitude: a τ_x command becomes
-  a tracked φ_d, θ_d only after the command filter's group delay 2/ω_n plus half a period of hold.
-  Treating that as a loop delay τ_in of the position channel's boundary-layer loop ṡ = −a·s(t − τ_in),
-  a = μ + k/ε, which is stable iff a·τ_in < π/2 (docs/thesis.md, finding 1b), a phase margin of
-  at least 45° needs a·τ_in ≤ :data:`SEPARATION_PHASE` = π/4, i.e. k ≤ ε(π/(4τ_in) − μ).
+  a tracked φ_d, θ_d through the command filter ω_n²/(s + ω_n)² (the attitude law follows the
+  filtered angle with its derivatives as feedforward) and half a period of hold.  The position
+  channel's boundary-layer loop ṡ = −a·s, a = μ + k/ε, then has the open loop
+  L(s) = (a/s)·ω_n²/(s + ω_n)²·e^(−sT/2), and a phase margin of at least :data:`SEPARATION_PHASE`
+  = 45° needs a ≤ a_sep (:func:`separation_rate`): with ω_c the frequency at which the lag
+  2·atan(ω_c/ω_n) + ω_c·T/2 is π/4, a_sep = ω_c(1 + ω_c²/ω_n²), i.e. k ≤ ε(a_sep − μ).  (Without
+  margin, |L| = 1 at phase −π is at a = 2ω_n for T → 0: k = 30 m/s² for the digital preset, where
+  a flight with k = 45.6 indeed oscillates and k = 22.8 does not; docs/thesis.md, finding 1.)
 
 ``python -m quadlink.control.stability`` prints the table for the presets.  These bounds are for the
 boundary-layer (linear) regime; a k beyond them makes the channel a relay, which may still be
@@ -34,7 +38,7 @@ from quadlink.model import NominalModel
 
 #: Largest T·(μ + k/ε) a designed k may reach (pole 1 − T·a ≥ 0.5).
 DISCRETE_PRODUCT = 0.5
-#: Largest a·τ_in of the position loop (phase margin π/2 − π/4 = 45°).
+#: Smallest phase margin of a position channel through the command filter [rad] (45°).
 SEPARATION_PHASE = math.pi / 4
 
 
@@ -65,9 +69,23 @@ def _authority(model: NominalModel, max_tilt: float) -> list[tuple[str, float]]:
     ]
 
 
-def inner_loop_lag(params: ControllerParams, rate: float) -> float:
-    """τ_in [s]: the command filter's group delay 2/ω_n plus half a control period."""
-    return 2.0 / params.cmd_filter_wn + 0.5 / rate
+def separation_rate(cmd_filter_wn: float, rate: float, margin: float = SEPARATION_PHASE) -> float:
+    """a_sep [1/s]: the largest boundary-layer rate a = μ + k/ε of a position channel whose loop
+    (a/s)·ω_n²/(s + ω_n)²·e^(−sT/2) keeps a phase margin ≥ ``margin`` [rad] (module docstring)."""
+    wn, half = cmd_filter_wn, 0.5 / rate
+
+    def lag(w: float) -> float:  # phase lag beyond the integrator's π/2 [rad], increasing in w
+        return 2.0 * math.atan(w / wn) + w * half
+
+    target = math.pi / 2 - margin
+    lo, hi = 0.0, wn
+    while lag(hi) < target:
+        hi *= 2.0
+    for _ in range(100):  # bisection on the crossover frequency
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if lag(mid) < target else (lo, mid)
+    wc = 0.5 * (lo + hi)
+    return wc * (1.0 + (wc / wn) ** 2)  # |L(jω_c)| = 1
 
 
 def physical_gain_limits(
@@ -81,13 +99,13 @@ def physical_gain_limits(
         raise ValueError(f"family must be smc or asmc, got {family!r}")
     chans: tuple[ChannelParams, ...] = params.smc.channels() if family == "smc" else params.asmc.channels()
     period = 1.0 / rate
-    tau_in = inner_loop_lag(params, rate)
+    a_sep = separation_rate(params.cmd_filter_wn, rate)
     out = []
     for i, (name, c, (auth_name, auth)) in enumerate(
         zip(CHANNELS, chans, _authority(model, params.max_tilt), strict=True)
     ):
         bounds = {auth_name: auth, "discrete": max(c.eps * (DISCRETE_PRODUCT / period - c.mu), 0.0)}
-        bounds["separation"] = max(c.eps * (SEPARATION_PHASE / tau_in - c.mu), 0.0) if i < 2 else math.inf
+        bounds["separation"] = max(c.eps * (a_sep - c.mu), 0.0) if i < 2 else math.inf
         reason = min(bounds, key=lambda k: bounds[k])
         out.append(GainLimit(name, bounds[reason], reason, bounds))
     return tuple(out)
@@ -96,10 +114,10 @@ def physical_gain_limits(
 def limits_table(model: NominalModel, params: ControllerParams, rate: float, family: str = "asmc") -> str:
     """Text table of :func:`physical_gain_limits`: one row per channel, every bound and the binding one."""
     lim = physical_gain_limits(model, params, rate, family)
-    tau = inner_loop_lag(params, rate)
     head = (
         f"physical k_max of preset {params.name!r} ({family} beta, mu, eps) at {rate:g} Hz; "
-        f"inner-loop lag 2/wn + T/2 = {1e3 * tau:.4g} ms (wn = {params.cmd_filter_wn:g} rad/s)"
+        f"position-loop rate a = mu + k/eps <= {separation_rate(params.cmd_filter_wn, rate):.4g} 1/s "
+        f"(45 deg phase margin through the wn = {params.cmd_filter_wn:g} rad/s command filter)"
     )
     cols = ("authority", "discrete", "separation")
     lines = [head, f"{'channel':8s}" + "".join(f"{c:>12s}" for c in cols) + f"{'k_max':>12s}  binding"]

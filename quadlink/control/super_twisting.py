@@ -19,8 +19,7 @@ sits behind the integrator.  :func:`levant_gains` gives (k1, k2) from C.
 Sampled-data form (control period T, command held).  Near s = 0 the local gain k1/(2√|s|) of the
 square-root term is unbounded, so any loop delay turns it into a limit cycle: the sampling alone
 gives a period-2 oscillation of amplitude ≈ (k1·T/2)², and the position channels, which act through
-the command filter's lag 2/ω_n (plus T/2 of hold), oscillate at a few hertz with the attitude
-swinging by degrees (``tests/test_control_baselines.py::test_super_twisting_layer_removes_the_limit_cycle``).
+the command filter (plus T/2 of hold), oscillate at a few hertz with the attitude swinging by degrees (``tests/test_control_baselines.py::test_super_twisting_layer_removes_the_limit_cycle``).
 So inside a boundary layer |s| < δ (``[stsmc] layer``) both discontinuous functions are replaced by
 their continuous extensions, |s|^(1/2)·sign(s) → s/√δ and sign(s) → s/δ: inside it the channel is a
 PI law on s with gains a = k1/√δ and k2/δ, outside it Levant's algorithm, and δ → 0 is the exact law:
@@ -31,8 +30,8 @@ PI law on s with gains a = k1/√δ and k2/δ, outside it Levant's algorithm, an
 w uses the σ applied during the past period; the clip is an anti-windup bound (w need never exceed
 the largest disturbance the channel can cancel).  :func:`layer_width` gives the δ at which a meets
 the SMC channels' boundary-layer criteria (:mod:`quadlink.control.limits`): a·T ≤ 0.5 (discrete)
-and, for a channel acting through a lag τ (x, y: 2/ω_n), a·(τ + T/2) ≤ π/4 (separation); the
-presets use it at 250 Hz.  δ is fixed, so the aggressiveness knob (k1 × √c, k2 × c) moves a and
+and, for the position channels, which act through the command filter, a ≤ a_sep (45° of phase
+margin, separation); the presets use it at 250 Hz.  δ is fixed, so the aggressiveness knob (k1 × √c, k2 × c) moves a and
 k2/δ too — and beyond the criteria brings the limit cycle back, the trade-off a gain front shows.
 
 Units: s in m/s (x, y, z) or rad/s (φ, θ, ψ); k1 [(s-units)^(1/2)/s], k2 and C [s-units/s²],
@@ -46,7 +45,7 @@ import math
 from typing import Any
 
 from quadlink.control.api import ChannelOutput
-from quadlink.control.limits import DISCRETE_PRODUCT, SEPARATION_PHASE
+from quadlink.control.limits import DISCRETE_PRODUCT, separation_rate
 from quadlink.control.params import ControllerParams, ParamsError
 from quadlink.model import NominalModel
 
@@ -102,12 +101,14 @@ class SuperTwistingChannel:
         return ChannelOutput(u_l + v / g, u_l, abs(self.w), s, e, edot)
 
 
-def layer_width(k1: float, rate: float, lag: float = 0.0) -> float:
-    """δ [s-units] at which the layer's local gain a = k1/√δ meets a·T ≤ 0.5 and a·(lag + T/2) ≤ π/4
-    at control rate ``rate`` [Hz] (the larger of the two δ)."""
-    period = 1.0 / rate
-    root = k1 * max(period / DISCRETE_PRODUCT, (lag + 0.5 * period) / SEPARATION_PHASE)
-    return root * root
+def layer_width(k1: float, rate: float, cmd_filter_wn: float | None = None) -> float:
+    """δ [s-units] at which the layer's local gain a = k1/√δ meets a·T ≤ 0.5 at control rate
+    ``rate`` [Hz] and, for a position channel (``cmd_filter_wn`` [rad/s] given), a ≤ a_sep
+    (:func:`quadlink.control.limits.separation_rate`): the larger of the two δ."""
+    a_max = DISCRETE_PRODUCT * rate
+    if cmd_filter_wn is not None:
+        a_max = min(a_max, separation_rate(cmd_filter_wn, rate))
+    return (k1 / a_max) ** 2
 
 
 def stsmc(model: NominalModel, params: ControllerParams, **kw: Any) -> Any:
