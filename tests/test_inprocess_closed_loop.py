@@ -233,11 +233,11 @@ def test_delay_condition_predicts_attitude_limit_cycle():
     assert m_ok.inputs["U2"].chattering < 0.01 and s_ok < 0.01
     for m, s4 in ((m_bad, s_bad), (m_far, s_far)):
         assert m.inputs["U2"].chattering > 1000 * m_ok.inputs["U2"].chattering and s4 > 0.1
-    assert s_far > p.smc[3].eps  # leaves the boundary layer: a relay oscillation
+    assert s_far > p.smc.eps[3]  # leaves the boundary layer: a relay oscillation
     # the position loop (a = 4 s⁻¹, inside its condition) still tracks to centimetres
     assert max(e_ok[:2].max(), e_bad[:2].max(), e_far[:2].max()) < 0.02
     # ASMC at the same 40 ms: its k stays near k_min, so a·τ < π/2 with the k it actually used
     rec, m_asmc, s_asmc, _ = _fly_delayed("asmc", 10)
-    a_used = rec.gains[:, 3].max() / p.asmc[3].eps + p.asmc[3].mu
+    a_used = rec.gains[:, 3].max() / p.asmc.eps[3] + p.asmc.mu[3]
     assert a_used * (10 * T + T / 2) < math.pi / 2
     assert m_asmc.inputs["U2"].chattering < 0.01 and s_asmc < 0.01
