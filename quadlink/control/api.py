@@ -69,6 +69,18 @@ class ControlOutput:
     held: bool = False
 
 
+def hold(
+    last: ControlOutput | None, hover_thrust: float, zero_diagnostics: Mapping[str, float | np.ndarray]
+) -> ControlOutput:
+    """The output of a step whose state or reference was not usable: the last good command again
+    (or, before any, hover thrust U1 = ``hover_thrust`` [N] with zero torques and a level attitude),
+    marked ``held`` and ``saturated``."""
+    if last is not None and last.u is not None:
+        return ControlOutput(last.u.copy(), last.attitude, last.diagnostics, saturated=True, held=True)
+    u = np.array([hover_thrust, 0.0, 0.0, 0.0])
+    return ControlOutput(u, AttitudeCommand(0.0, 0.0, 0.0, hover_thrust), zero_diagnostics, True, True)
+
+
 @runtime_checkable
 class Controller(Protocol):
     """What the flight loop needs from a controller.
@@ -127,4 +139,5 @@ __all__ = [
     "ControlOutput",
     "Controller",
     "ModulationGain",
+    "hold",
 ]

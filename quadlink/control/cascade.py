@@ -25,7 +25,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from quadlink.control.altitude import AltitudeLaw
-from quadlink.control.api import AttitudeCommand, ChannelLaw, Controller, ControlOutput
+from quadlink.control.api import AttitudeCommand, ChannelLaw, Controller, ControlOutput, hold
 from quadlink.control.attitude import AttitudeLaw
 from quadlink.control.desired_attitude import CommandFilter, desired_attitude
 from quadlink.control.position import PositionLaw
@@ -148,17 +148,11 @@ class CascadeController:
         self._u_prev = (self.model.hover_thrust, 0.0, 0.0, 0.0)
 
     def _held(self) -> ControlOutput:
-        last = self._last
-        if last is not None and last.u is not None:
-            return ControlOutput(last.u.copy(), last.attitude, last.diagnostics, saturated=True, held=True)
         z6 = np.zeros(6)
-        hover = self.model.hover_thrust
-        diag: dict[str, float | np.ndarray] = {
+        zeros: dict[str, float | np.ndarray] = {
             "gains": z6, "s": z6, "e": z6, "edot": z6, "u_l": z6, "phi_d_raw": 0.0, "theta_d_raw": 0.0,
         }  # fmt: skip
-        return ControlOutput(
-            np.array([hover, 0.0, 0.0, 0.0]), AttitudeCommand(0.0, 0.0, 0.0, hover), diag, True, True
-        )
+        return hold(self._last, self.model.hover_thrust, zeros)
 
     def update(self, t: float, state: np.ndarray, ref: RefSample) -> ControlOutput:
         """One step at flight time t [s] from the model-frame state (12,) and the reference sample."""

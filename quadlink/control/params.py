@@ -98,6 +98,10 @@ def _scalar(obj: Any, name: str, lo: float = 0.0, strict: bool = False, hi: floa
     object.__setattr__(obj, name, v)
 
 
+# The tables below are declarations of one shape (name: type = its documentation, then the range
+# checks): `duplicates` sees the schema's regularity, not repeated logic.
+
+
 @dataclass(frozen=True, slots=True)
 class ChannelParams:
     """One channel's sliding-mode parameters: beta β [1/s] surface slope (Eq. 4.2); mu μ [1/s]
@@ -112,6 +116,17 @@ class ChannelParams:
             raise ParamsError(f"channel parameters need beta > 0, mu >= 0, eps > 0: {self}")
 
 
+def _check_sliding(obj: Any) -> None:
+    """β > 0, μ ≥ 0, ε > 0 per channel (the [smc] and [asmc] tables)."""
+    _vector(obj, "beta", CHANNELS, strict=True)
+    _vector(obj, "mu", CHANNELS)
+    _vector(obj, "eps", CHANNELS, strict=True)
+
+
+def _channels(obj: Any) -> tuple[ChannelParams, ...]:
+    return tuple(ChannelParams(*c) for c in zip(obj.beta, obj.mu, obj.eps, strict=True))
+
+
 @dataclass(frozen=True, slots=True)
 class SMCParams:
     """``[smc]``: the fixed-gain SMC (Table 4.2 in the thesis preset)."""
@@ -122,13 +137,11 @@ class SMCParams:
     k: Six = _doc("switching gain k [m/s^2 | rad/s^2] (Eq. 4.11)")
 
     def __post_init__(self) -> None:
-        _vector(self, "beta", CHANNELS, strict=True)
-        _vector(self, "mu", CHANNELS)
-        _vector(self, "eps", CHANNELS, strict=True)
+        _check_sliding(self)
         _vector(self, "k", CHANNELS)
 
     def channels(self) -> tuple[ChannelParams, ...]:
-        return tuple(ChannelParams(*c) for c in zip(self.beta, self.mu, self.eps, strict=True))
+        return _channels(self)
 
 
 @dataclass(frozen=True, slots=True)
@@ -179,14 +192,12 @@ class AdaptiveParams:
     tracking: TrackingLawParams = _doc("leakage law")
 
     def __post_init__(self) -> None:
-        _vector(self, "beta", CHANNELS, strict=True)
-        _vector(self, "mu", CHANNELS)
-        _vector(self, "eps", CHANNELS, strict=True)
+        _check_sliding(self)
         if self.law not in ADAPTIVE_LAWS:
             raise ParamsError(f"law must be one of {', '.join(ADAPTIVE_LAWS)}, got {self.law!r}")
 
     def channels(self) -> tuple[ChannelParams, ...]:
-        return tuple(ChannelParams(*c) for c in zip(self.beta, self.mu, self.eps, strict=True))
+        return _channels(self)
 
 
 @dataclass(frozen=True, slots=True)

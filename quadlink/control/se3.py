@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from quadlink.control.api import AttitudeCommand, ControlOutput
+from quadlink.control.api import AttitudeCommand, ControlOutput, hold
 from quadlink.control.cascade import input_limits, usable_inputs
 from quadlink.control.params import ControllerParams, SE3Params
 from quadlink.frames import body_rates_from_euler_rates
@@ -110,20 +110,11 @@ class SE3Controller:
         self._last: ControlOutput | None = None
 
     def _held(self) -> ControlOutput:
-        last = self._last
-        if last is not None and last.u is not None:
-            return ControlOutput(last.u.copy(), last.attitude, last.diagnostics, saturated=True, held=True)
-        hover = self.model.hover_thrust
         z3 = np.zeros(3)
-        diag: dict[str, float | np.ndarray] = {
-            "e_x": z3,
-            "e_v": z3,
-            "e_R": z3,
-            "e_W": z3,
-            "tilt_limited": 0.0,
-        }
-        return ControlOutput(
-            np.array([hover, 0.0, 0.0, 0.0]), AttitudeCommand(0.0, 0.0, 0.0, hover), diag, True, True
+        return hold(
+            self._last,
+            self.model.hover_thrust,
+            {"e_x": z3, "e_v": z3, "e_R": z3, "e_W": z3, "tilt_limited": 0.0},
         )
 
     def update(self, t: float, state: np.ndarray, ref: RefSample) -> ControlOutput:

@@ -19,7 +19,8 @@ sits behind the integrator.  :func:`levant_gains` gives (k1, k2) from C.
 Sampled-data form (control period T, command held).  Near s = 0 the local gain k1/(2√|s|) of the
 square-root term is unbounded, so any loop delay turns it into a limit cycle: the sampling alone
 gives a period-2 oscillation of amplitude ≈ (k1·T/2)², and the position channels, which act through
-the command filter (plus T/2 of hold), oscillate at a few hertz with the attitude swinging by degrees (``tests/test_control_baselines.py::test_super_twisting_layer_removes_the_limit_cycle``).
+the command filter (plus T/2 of hold), oscillate at a few hertz with the attitude swinging by
+degrees (``tests/test_control_baselines.py::test_super_twisting_layer_removes_the_limit_cycle``).
 So inside a boundary layer |s| < δ (``[stsmc] layer``) both discontinuous functions are replaced by
 their continuous extensions, |s|^(1/2)·sign(s) → s/√δ and sign(s) → s/δ: inside it the channel is a
 PI law on s with gains a = k1/√δ and k2/δ, outside it Levant's algorithm, and δ → 0 is the exact law:
@@ -31,8 +32,9 @@ w uses the σ applied during the past period; the clip is an anti-windup bound (
 the largest disturbance the channel can cancel).  :func:`layer_width` gives the δ at which a meets
 the SMC channels' boundary-layer criteria (:mod:`quadlink.control.limits`): a·T ≤ 0.5 (discrete)
 and, for the position channels, which act through the command filter, a ≤ a_sep (45° of phase
-margin, separation); the presets use it at 250 Hz.  δ is fixed, so the aggressiveness knob (k1 × √c, k2 × c) moves a and
-k2/δ too — and beyond the criteria brings the limit cycle back, the trade-off a gain front shows.
+margin, separation); the presets use it at 250 Hz.  δ is fixed, so the aggressiveness knob
+(k1 × √c, k2 × c) moves a and k2/δ too — and beyond the criteria brings the limit cycle back, the
+trade-off a gain front shows.
 
 Units: s in m/s (x, y, z) or rad/s (φ, θ, ψ); k1 [(s-units)^(1/2)/s], k2 and C [s-units/s²],
 w, w_max [s-units/s] (accelerations).  ``ChannelOutput.k`` reports |w| (the law has no switching

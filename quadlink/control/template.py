@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from quadlink.control.api import AttitudeCommand, ControlOutput
+from quadlink.control.api import AttitudeCommand, ControlOutput, hold
 from quadlink.control.cascade import usable_inputs
 from quadlink.control.params import ControllerParams
 from quadlink.frames import wrap_pi
@@ -84,13 +84,7 @@ class TemplateController:
 
     def _hold(self) -> ControlOutput:
         """The last good command (hover if none), marked held: the input was not usable."""
-        last = self._last
-        if last is not None and last.u is not None:
-            return ControlOutput(last.u.copy(), last.attitude, last.diagnostics, saturated=False, held=True)
-        hover = self.model.hover_thrust
-        return ControlOutput(
-            np.array([hover, 0.0, 0.0, 0.0]), AttitudeCommand(0.0, 0.0, 0.0, hover), {"e_psi": 0.0}, held=True
-        )
+        return hold(self._last, self.model.hover_thrust, {"e_psi": 0.0})
 
 
 def make_controller(model: NominalModel, params: ControllerParams, **kw: Any) -> TemplateController:
