@@ -5,9 +5,9 @@
 Flies, in-process, the thesis trajectory in the thesis-suite conditions
 (``gains.scenarios.THESIS_SUITE_SCENARIO``: ideal actuators, lumped disturbance × 0.15, seed 0,
 physics RK4 at 1e-4 s) with the thesis preset (Tables 4.2/4.3, no input clamp), and prints per row
-the largest |error| of x, y, z [m] and yaw [rad] after 3 s, the fraction of control steps at
-which s_4 or s_5 (roll, pitch) changes sign, the fraction outside the boundary layer |s| > ε0, and
-the largest |U2| [N·m] (the rotors can give 1.98 N·m):
+the largest |error| of x, y, z [m] and yaw [rad] after 3 s ("max e_x" ...), the fraction of control
+steps at which s_4 or s_5 (roll, pitch) changes sign, the fraction outside the boundary layer
+|s| > ε0, and the largest |U2| [N·m] (the rotors can give 1.98 N·m):
 
 =========== =====================================================================================
 smc-1e-4    Table 4.2 at the thesis's step 1e-4 s, command filter ω_n = 300 rad/s
@@ -103,8 +103,8 @@ def summarise(rec: FlightRecord, eps: float = 0.003, t_from: float = 3.0) -> Res
 
 def table(results: dict[str, Result]) -> str:
     head = (
-        "| row | max|e_x| [m] | max|e_y| [m] | max|e_z| [m] | max|e_ψ| [rad] | s_4,5 sign flips "
-        "| |s| > ε0 | max|U2| [N·m] |"
+        "| row | max e_x [m] | max e_y [m] | max e_z [m] | max e_ψ [rad] | s_4,5 sign flips "
+        "| s_4,5 outside ε0 | max U2 [N·m] |"
     )
     lines = [head, "|" + "---|" * 8]
     for name, r in results.items():
