@@ -117,7 +117,8 @@ def _traces(rec: Any) -> dict[str, np.ndarray]:
         "pos": rec.state[:, _STATE_COLS].astype(np.float32),
         "ref": rec.ref[:, _REF_COLS].astype(np.float32),
         "u": rec.u.astype(np.float32),
-        "gains": rec.gains.astype(np.float32),
+        # NaN for controllers without modulation gains (stsmc reports |w|; se3 and plug-ins none)
+        "gains": rec.diagnostics.get("gains", np.full((len(rec), 6), np.nan)).astype(np.float32),
     }
 
 

@@ -83,7 +83,7 @@ def _gains(r: Any) -> np.ndarray | None:
     if g is None:
         return None
     g = np.asarray(g, dtype=float)
-    return g if g.ndim == 2 and g.shape[1] == 6 else None
+    return g if g.ndim == 2 and g.shape[1] == 6 and np.isfinite(g).any() else None
 
 
 def _mark_na(ax: Any) -> None:

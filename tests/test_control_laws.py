@@ -305,3 +305,34 @@ def test_altitude_law_matches_eq_4_46():
     s3 = e3d + 6.5 * e3
     u1 = m.mass / (math.cos(0.1) * math.cos(0.2)) * (m.g + 0.3 - 6.5 * e3d - 10.0 * sat(s3 / 0.003))
     assert o.u == pytest.approx(u1)
+
+
+@pytest.mark.parametrize("name", ["abpsmc", "almsmc", "arbfsmc", "arbfsmc-online"])
+def test_network_step_evaluation_matches_the_networks(name):
+    # The cascade prefetches the networks in two block-diagonal groups per step ((x, y, z, ψ), then
+    # (φ, θ)); every k equals the network evaluated alone (vectorised __call__ path), and a
+    # controller without the prefetch hook gives the same commands.
+    from quadlink.control.cascade import CascadeController
+
+    fast = make_controller(name)
+    slow = make_controller(name)
+    slow.prefetch = None
+    assert isinstance(fast, CascadeController) and fast.prefetch is not None
+    rng = np.random.default_rng(3)
+    for n in range(60):
+        state = np.zeros(12)
+        state[[0, 2, 4]] = rng.normal(0, 0.3, 3) + (0, 0, 2)
+        state[[1, 3, 5, 7, 9, 11]] = rng.normal(0, 0.3, 6)
+        state[[6, 8, 10]] = rng.normal(0, 0.1, 3)
+        a, b = fast.update(0.004 * n, state, _ref()), slow.update(0.004 * n, state, _ref())
+        np.testing.assert_allclose(a.u, b.u, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(a.diagnostics["gains"], b.diagnostics["gains"], rtol=1e-12)
+    if name != "arbfsmc-online":  # offline: k is the network of (e, ė), the vectorised path
+        e, ed = a.diagnostics["e"], a.diagnostics["edot"]
+        ks = [g.evaluate(np.array([e[i]]), np.array([ed[i]]))[0] for i, g in enumerate(fast.gains)]
+        np.testing.assert_allclose(a.diagnostics["gains"], ks, rtol=1e-12)
+    # a non-finite channel in a prefetch group is left out; its gain returns k_max
+    g0 = fast.gains[0]
+    g0.step.prefetch((0, 1), (math.nan, 0.1), (0.0, 0.2))
+    k_top = g0.params.k_max if name == "arbfsmc-online" else g0.scale * g0.norm.k_max
+    assert g0.update(0.0, 0.0, math.nan, 0.0, 0.0, 0.0) == pytest.approx(k_top)

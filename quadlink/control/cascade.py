@@ -20,7 +20,7 @@ the channel laws and the last good command.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -29,14 +29,20 @@ from quadlink.control.api import AttitudeCommand, ChannelLaw, Controller, Contro
 from quadlink.control.attitude import AttitudeLaw
 from quadlink.control.desired_attitude import CommandFilter, desired_attitude
 from quadlink.control.position import PositionLaw
+from quadlink.frames import wrap_pi
 from quadlink.model import NominalModel
 from quadlink.reference import RefSample
 
-__all__ = ["CascadeController", "ControlOutput", "Controller", "input_limits", "usable_inputs"]
+__all__ = ["CascadeController", "ControlOutput", "Controller", "Prefetch", "input_limits", "usable_inputs"]
 
 #: Longest step [s] the controller integrates its internal states over (a stalled link must not
 #: make one huge adaptation step).
 MAX_DT = 0.1
+
+#: prefetch(channels, e, ė) -> None (CascadeController); channel indices x 0, y 1, z 2, φ 3, θ 4, ψ 5
+Prefetch = Callable[[tuple[int, ...], tuple[float, ...], tuple[float, ...]], None]
+_STAGE_A: tuple[int, ...] = (0, 1, 2, 5)
+_STAGE_B: tuple[int, ...] = (3, 4)
 
 #: Plausibility envelope of the state and the reference (:func:`_inside`): outside it the input is
 #: treated like a non-finite one (held command), so no law ever sees numbers that overflow its
@@ -98,6 +104,12 @@ class CascadeController:
     position loop divides by it; input_clamp: clamp U1..U4 to :func:`input_limits` (False: the
     thesis's ideal actuators, U is never clamped; the max_tilt clamp of φ_d, θ_d stays).
 
+    prefetch: optional ``prefetch(channels, e, ė)``, called with the errors of the channels whose
+    errors are known at that point of the step, before their laws run — (x, y, z, ψ) first, (φ, θ)
+    after the command filter — so that a batch evaluator of the six gains (the networks' one,
+    :class:`~quadlink.control.networks.StepNetworks`) evaluates each group in one pass; the laws
+    compute the same errors, bit for bit.
+
     Diagnostics of every step (``ControlOutput.diagnostics``): ``gains``, ``s``, ``e``, ``edot``,
     ``u_l`` (6 each, channels x, y, z, φ, θ, ψ; views of one (6, 6) array), ``phi_d_raw``,
     ``theta_d_raw`` (Eq. 4.25/4.26 before the command filter) [rad].
@@ -115,6 +127,7 @@ class CascadeController:
         u1_min_frac: float = 0.1,
         input_clamp: bool = True,
         name: str = "cascade",
+        prefetch: Prefetch | None = None,
     ) -> None:
         if len(laws) != 6:
             raise ValueError("the cascade needs 6 channel laws (x, y, z, phi, theta, psi)")
@@ -130,6 +143,7 @@ class CascadeController:
         self.phi_filter = CommandFilter(cmd_filter_wn)
         self.theta_filter = CommandFilter(cmd_filter_wn)
         self.limits = input_limits(model)
+        self.prefetch = prefetch
         self.reset()
 
     @property
@@ -164,6 +178,10 @@ class CascadeController:
         x, xd, y, yd, z, zd, phi, phid, th, thd, psi, psid = sv
         clamp = self.input_clamp
         u1_max, u2_max, u3_max, u4_max = self.limits
+        pre = self.prefetch
+        if pre is not None:  # the errors the altitude, position and yaw laws compute below
+            pre(_STAGE_A, (x - rv[0], y - rv[1], z - rv[2], wrap_pi(psi - rv[9])),
+                (xd - rv[3], yd - rv[4], zd - rv[5], psid - rv[10]))  # fmt: skip
 
         # 1. altitude (Eq. 4.46 / 4.100), current attitude
         oz = self.altitude.update(t, dt, z, zd, rv[2], rv[5], rv[8], phi, th)
@@ -175,6 +193,8 @@ class CascadeController:
         phi_raw, th_raw, tilt_clamped = desired_attitude(ox.u, oy.u, psi, self.max_tilt)
         phi_ref = self.phi_filter.update(phi_raw, dt)
         th_ref = self.theta_filter.update(th_raw, dt)
+        if pre is not None:  # the roll and pitch errors the attitude laws compute below
+            pre(_STAGE_B, (phi - phi_ref[0], th - th_ref[0]), (phid - phi_ref[1], thd - th_ref[1]))
         # 4. attitude (Eq. 4.54, 4.62, 4.70), Ω from the previous command (Eq. 3.24/3.25)
         omega_r = self.model.relative_rotor_speed(self._u_prev)
         o_phi, o_th, o_psi = self.attitude.update(

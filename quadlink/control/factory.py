@@ -29,7 +29,7 @@ from types import MappingProxyType
 from typing import Any
 
 from quadlink.control.api import OUTPUTS, Controller
-from quadlink.control.cascade import CascadeController
+from quadlink.control.cascade import CascadeController, Prefetch
 from quadlink.control.modulation_gain import (
     FixedGain,
     ModulationGain,
@@ -215,9 +215,15 @@ def build_controller(
     return cascade(name, model, p, laws)
 
 
-def cascade(name: str, model: NominalModel, params: ControllerParams, laws: list[Any]) -> CascadeController:
+def cascade(
+    name: str,
+    model: NominalModel,
+    params: ControllerParams,
+    laws: list[Any],
+    prefetch: Prefetch | None = None,
+) -> CascadeController:
     """The cascade of six channel laws with the command filter, tilt limit, U1 floor and input
-    clamp of ``params``."""
+    clamp of ``params`` (``prefetch``: see :class:`CascadeController`)."""
     return CascadeController(
         model,
         laws,
@@ -226,6 +232,7 @@ def cascade(name: str, model: NominalModel, params: ControllerParams, laws: list
         u1_min_frac=params.u1_min_frac,
         input_clamp=params.input_clamp,
         name=name,
+        prefetch=prefetch,
     )
 
 

@@ -149,28 +149,12 @@ class MLP:
     """Feed-forward network: tanh hidden layers, linear output (MATLAB tansig/purelin).
 
     weights[i]: (n_out, n_in), biases[i]: (n_out,).  Shapes 2-16-16-1 (BP) or 2-16-1 (LM).
-    ``__call__`` evaluates a batch; :meth:`scalar` one input per control step, with the biases
-    folded into augmented weight matrices and preallocated buffers (one ``dot`` and one ``tanh``
-    per layer, no allocation), so an MLP object is not re-entrant (one per controller channel).
+    ``__call__`` evaluates a batch of inputs; one input per channel and control step goes through
+    :class:`StepNetworks`.
     """
 
     weights: tuple[np.ndarray, ...]
     biases: tuple[np.ndarray, ...]
-    _aug: tuple[np.ndarray, ...] = field(init=False, repr=False, compare=False, default=())
-    _bufs: tuple[np.ndarray, ...] = field(init=False, repr=False, compare=False, default=())
-    _outs: tuple[np.ndarray, ...] = field(init=False, repr=False, compare=False, default=())
-
-    def __post_init__(self) -> None:
-        # [W | b] per layer; per layer input a buffer [h, 1] (the first: [x0, x1, 1]); the hidden
-        # layers' outputs are written into the next buffer's first entries (views, no copies)
-        aug = tuple(
-            np.hstack([np.asarray(W, dtype=float), np.asarray(b, dtype=float).reshape(-1, 1)])
-            for W, b in zip(self.weights, self.biases, strict=True)
-        )
-        bufs = tuple(np.ones(a.shape[1]) for a in aug)
-        object.__setattr__(self, "_aug", aug[:-1] + (aug[-1][0].copy(),))
-        object.__setattr__(self, "_bufs", bufs)
-        object.__setattr__(self, "_outs", tuple(b[:-1] for b in bufs[1:]))
 
     def __call__(self, xn: np.ndarray) -> np.ndarray:
         """xn (N, 2) or (2,) normalised inputs → (N,) or scalar normalised output."""
@@ -182,46 +166,18 @@ class MLP:
                 h = np.tanh(h)
         return h[..., 0]
 
-    def scalar(self, x0: float, x1: float) -> float:
-        """Same as ``__call__`` for one normalised input (x0, x1) (the per-step path)."""
-        aug, bufs = self._aug, self._bufs
-        x = bufs[0]
-        x[0] = x0
-        x[1] = x1
-        for w, h, nxt in zip(aug[:-1], self._outs, bufs[1:], strict=True):  # the hidden layers
-            w.dot(x, out=h)  # ndarray.dot: no __array_function__ dispatch (half the cost of np.dot)
-            np.tanh(h, out=h)
-            x = nxt
-        return float(aug[-1].dot(x))
-
 
 @dataclass(frozen=True)
 class RBF:
     """Gaussian RBF network: y = Σ_j w_j exp(−|x − c_j|² / (2 width²)) + bias.
 
-    centres (M, 2) and width in normalised input units; weights (M,).  :meth:`features_scalar` (the
-    per-step path) writes φ into a preallocated buffer with one ``dot``: −|x − c_j|²/(2w²) =
-    a·(|c_j|² − 2c_j·x + |x|²), a = −1/(2w²), as the row [−2a c_j0, −2a c_j1, a, a|c_j|²] times
-    [x0, x1, |x|², 1].
+    centres (M, 2) and width in normalised input units; weights (M,).
     """
 
     centres: np.ndarray
     width: float
     weights: np.ndarray
     bias: float
-    _rows: np.ndarray = field(init=False, repr=False, compare=False, default_factory=lambda: np.zeros((0, 4)))
-    _x: np.ndarray = field(init=False, repr=False, compare=False, default_factory=lambda: np.ones(4))
-    _phi: np.ndarray = field(init=False, repr=False, compare=False, default_factory=lambda: np.zeros(0))
-
-    def __post_init__(self) -> None:
-        c = np.asarray(self.centres, dtype=float)
-        a = -0.5 / (self.width * self.width)
-        rows = np.column_stack(
-            [-2.0 * a * c[:, 0], -2.0 * a * c[:, 1], np.full(len(c), a), a * (c * c).sum(axis=1)]
-        )
-        object.__setattr__(self, "_rows", rows)
-        object.__setattr__(self, "_x", np.ones(4))
-        object.__setattr__(self, "_phi", np.zeros(len(c)))
 
     def features(self, xn: np.ndarray) -> np.ndarray:
         """xn (N, 2) or (2,) → φ (N, M) or (M,), each in (0, 1]."""
@@ -232,19 +188,151 @@ class RBF:
     def __call__(self, xn: np.ndarray) -> np.ndarray:
         return self.features(xn) @ self.weights + self.bias
 
-    def features_scalar(self, x0: float, x1: float) -> np.ndarray:
-        """φ (M,) for one normalised input (x0, x1), in (0, 1] up to rounding.  The array is a buffer
-        the next call overwrites (copy it to keep it)."""
-        x, phi = self._x, self._phi
-        x[0] = x0
-        x[1] = x1
-        x[2] = x0 * x0 + x1 * x1
-        self._rows.dot(x, out=phi)
-        return np.exp(phi, out=phi)
 
-    def scalar(self, x0: float, x1: float) -> float:
-        """Same as ``__call__`` for one normalised input."""
-        return float(self.features_scalar(x0, x1).dot(self.weights)) + self.bias
+def _block_diag(blocks: list[np.ndarray]) -> np.ndarray:
+    rows, cols = sum(b.shape[0] for b in blocks), sum(b.shape[1] for b in blocks)
+    out = np.zeros((rows, cols))
+    r = c = 0
+    for b in blocks:
+        out[r : r + b.shape[0], c : c + b.shape[1]] = b
+        r, c = r + b.shape[0], c + b.shape[1]
+    return out
+
+
+class _Plan:
+    """One group of channels evaluated in one pass: block-diagonal layers and their buffers."""
+
+    def __init__(self, nets: list[MLP | RBF]) -> None:
+        self.n = len(nets)
+        mlps = [net for net in nets if isinstance(net, MLP)]
+        rbfs = [net for net in nets if isinstance(net, RBF)]
+        if len(mlps) == len(nets):
+            depth = {len(net.weights) for net in mlps}
+            if len(depth) != 1:
+                raise WeightsError("networks of one step group need the same number of layers")
+            self.kind = "mlp"
+            # layer i: [blockdiag(W_i of each net) | concatenated b_i], applied to [inputs, 1]; each
+            # layer's output is written into the next input buffer, whose last entry stays 1
+            self.W = []
+            for i in range(depth.pop()):
+                block = _block_diag([np.asarray(net.weights[i], float) for net in mlps])
+                bias = np.concatenate([np.asarray(net.biases[i], float) for net in mlps])
+                self.W.append(np.column_stack([block, bias]))
+            self.bufs = [np.ones(w.shape[1]) for w in self.W]  # [x0, x1, x0', x1', ..., 1], [h, 1], ...
+            self.outs = [b[:-1] for b in self.bufs[1:]]
+        elif len(rbfs) == len(nets):
+            self.kind = "rbf"
+            rows, wts, offs = [], [], [0]
+            for rnet in rbfs:
+                c = np.asarray(rnet.centres, dtype=float)
+                a = -0.5 / (rnet.width * rnet.width)
+                # −|x − c_j|²/(2w²) = a(|c_j|² − 2c_j·x + |x|²): the row [−2a c_j0, −2a c_j1, a, a|c_j|²]
+                # times [x0, x1, |x|², 1]
+                rows.append(
+                    np.column_stack(
+                        [-2 * a * c[:, 0], -2 * a * c[:, 1], np.full(len(c), a), a * (c * c).sum(1)]
+                    )
+                )
+                wts.append(np.asarray(rnet.weights, dtype=float).reshape(1, -1))
+                offs.append(offs[-1] + len(c))
+            self.rows, self.wts = _block_diag(rows), _block_diag(wts)
+            self.bias = np.array([float(rnet.bias) for rnet in rbfs])
+            self.offsets = offs
+            self.x = np.ones(4 * self.n)
+            self.phi = np.zeros(offs[-1])
+            self.y = np.zeros(self.n)
+        else:
+            raise WeightsError("networks of one step group must all be MLPs or all RBFs")
+
+    def features(self, xs: list[float]) -> np.ndarray:
+        """RBF: φ of every channel of the group, concatenated (a buffer the next call overwrites)."""
+        x = self.x
+        for j in range(self.n):
+            x0, x1 = xs[2 * j], xs[2 * j + 1]
+            x[4 * j : 4 * j + 3] = (x0, x1, x0 * x0 + x1 * x1)
+        self.rows.dot(x, out=self.phi)  # ndarray.dot: no __array_function__ dispatch
+        return np.exp(self.phi, out=self.phi)
+
+    def outputs(self, xs: list[float]) -> list[float]:
+        """Normalised outputs of the group's networks for the normalised inputs xs = [x0, x1, ...]."""
+        if self.kind == "rbf":
+            y = self.wts.dot(self.features(xs), out=self.y)
+            y += self.bias
+            return y.tolist()
+        x = self.bufs[0]
+        x[:-1] = xs
+        for w, h, nxt in zip(self.W[:-1], self.outs, self.bufs[1:], strict=True):  # the hidden layers
+            w.dot(x, out=h)  # ndarray.dot: no __array_function__ dispatch
+            np.tanh(h, out=h)
+            x = nxt
+        out: list[float] = self.W[-1].dot(x).tolist()
+        return out
+
+
+class StepNetworks:
+    """The per-step evaluation of the six channels' networks (one method): each control step, the
+    channels whose (e, ė) are known at the same point of the cascade are evaluated together in one
+    block-diagonal pass (:meth:`prefetch`, called by the cascade), so six small networks cost about
+    the numpy calls of two; a channel asked with other inputs than prefetched is evaluated alone.
+    Exactly the networks of ``__call__`` (a test compares them).  Not re-entrant (buffers): one per
+    controller.
+    """
+
+    def __init__(self, nets: list[tuple[MLP | RBF, Normalisation]]) -> None:
+        self.nets = [n for n, _ in nets]
+        self.norms = [m for _, m in nets]
+        self._plans: dict[tuple[int, ...], _Plan] = {}
+        self._cache: list[tuple[float, float, float] | None] = [None] * len(nets)  # (e, ė, y or -1)
+        self._phi: list[tuple[float, float, np.ndarray] | None] = [None] * len(nets)
+
+    def _plan(self, idx: tuple[int, ...]) -> _Plan:
+        plan = self._plans.get(idx)
+        if plan is None:
+            plan = self._plans[idx] = _Plan([self.nets[i] for i in idx])
+        return plan
+
+    def _inputs(self, idx: tuple[int, ...], e: tuple[float, ...], edot: tuple[float, ...]) -> list[float]:
+        xs: list[float] = []
+        for i, a, b in zip(idx, e, edot, strict=True):
+            xs.extend(self.norms[i].inputs_scalar(a, b))
+        return xs
+
+    def prefetch(self, idx: tuple[int, ...], e: tuple[float, ...], edot: tuple[float, ...]) -> None:
+        """Evaluate channels ``idx`` at (e, ė) now; their gains then find the result.  Channels with
+        a non-finite input are left out (their gain handles it)."""
+        ok = [
+            j for j, (a, b) in enumerate(zip(e, edot, strict=True)) if math.isfinite(a) and math.isfinite(b)
+        ]
+        if len(ok) != len(idx):
+            idx, e, edot = tuple(idx[j] for j in ok), tuple(e[j] for j in ok), tuple(edot[j] for j in ok)
+        if not idx:
+            return
+        plan = self._plan(idx)
+        xs = self._inputs(idx, e, edot)
+        if plan.kind == "rbf":
+            phi = plan.features(xs)
+            for j, i in enumerate(idx):
+                self._phi[i] = (e[j], edot[j], phi[plan.offsets[j] : plan.offsets[j + 1]])
+            ys = (plan.wts.dot(phi) + plan.bias).tolist()
+        else:
+            ys = plan.outputs(xs)
+        for i, a, b, y in zip(idx, e, edot, ys, strict=True):
+            self._cache[i] = (a, b, y)
+
+    def output(self, i: int, e: float, edot: float) -> float:
+        """Normalised network output of channel i at finite (e, ė) (the prefetched value if it was
+        for these inputs: a network is a pure function of them)."""
+        c = self._cache[i]
+        if c is not None and c[0] == e and c[1] == edot:
+            return c[2]
+        return self._plan((i,)).outputs(self._inputs((i,), (e,), (edot,)))[0]
+
+    def features(self, i: int, e: float, edot: float) -> np.ndarray:
+        """RBF features φ of channel i at finite (e, ė) (a view of a buffer: use it before the next call)."""
+        c = self._phi[i]
+        if c is not None and c[0] == e and c[1] == edot:
+            return c[2]
+        return self._plan((i,)).features(self._inputs((i,), (e,), (edot,)))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -256,11 +344,19 @@ class NetworkGain:
 
     Stateless between steps; ``update`` ignores t, dt, s and u_l (the network's inputs are e, ė).
     ``scale`` > 0 multiplies the returned k (``[networks] output_scale``, the aggressiveness knob;
-    1 = the network as trained).
+    1 = the network as trained).  ``step``/``index``: the :class:`StepNetworks` of the controller's
+    six channels and this channel's place in it (None: a step evaluator of its own).
     """
 
     def __init__(
-        self, net: MLP | RBF, norm: Normalisation, channel: str = "", method: str = "", scale: float = 1.0
+        self,
+        net: MLP | RBF,
+        norm: Normalisation,
+        channel: str = "",
+        method: str = "",
+        scale: float = 1.0,
+        step: StepNetworks | None = None,
+        index: int = 0,
     ) -> None:
         if not (math.isfinite(scale) and scale > 0):
             raise WeightsError(f"network output scale must be > 0, got {scale!r}")
@@ -269,12 +365,14 @@ class NetworkGain:
         self.channel = channel
         self.method = method
         self.scale = scale
+        self.step = step if step is not None else StepNetworks([(net, norm)])
+        self.index = index if step is not None else 0
 
     def reset(self) -> None:
         """Nothing to reset (the offline networks have no state)."""
 
     def evaluate(self, e: np.ndarray, edot: np.ndarray) -> np.ndarray:
-        """Vectorised k for arrays of e, ė (same shape) → array of k, each in [k_min, k_max]."""
+        """Vectorised k for arrays of e, ė (same shape) → array of k, each in scale·[k_min, k_max]."""
         e = np.asarray(e, dtype=float)
         edot = np.asarray(edot, dtype=float)
         x = np.stack([e, edot], axis=-1)
@@ -292,7 +390,7 @@ class NetworkGain:
         """k for this step [channel units of the control law]; always finite, in scale·[k_min, k_max]."""
         if not (math.isfinite(e) and math.isfinite(edot)):
             return self.scale * self.norm.k_max
-        return self.scale * self.norm.output_scalar(self.net.scalar(*self.norm.inputs_scalar(e, edot)))
+        return self.scale * self.norm.output_scalar(self.step.output(self.index, e, edot))
 
 
 @dataclass(frozen=True)
@@ -335,7 +433,14 @@ class OnlineRBFGain:
     """
 
     def __init__(
-        self, rbf: RBF, norm: Normalisation, params: OnlineRBFParams, w0: np.ndarray, channel: str = ""
+        self,
+        rbf: RBF,
+        norm: Normalisation,
+        params: OnlineRBFParams,
+        w0: np.ndarray,
+        channel: str = "",
+        step: StepNetworks | None = None,
+        index: int = 0,
     ) -> None:
         w0 = np.asarray(w0, dtype=float).reshape(-1)
         if w0.shape != (len(rbf.centres),) or not np.all(np.isfinite(w0)):
@@ -346,6 +451,8 @@ class OnlineRBFGain:
         self.channel = channel
         self.w0 = np.clip(w0, 0.0, params.w_max)
         self.w = self.w0.copy()
+        self.step = step if step is not None else StepNetworks([(rbf, norm)])
+        self.index = index if step is not None else 0
         self._leak: tuple[float, np.ndarray] = (math.nan, self.w0)  # (dt, dt·Γσ·ŵ₀) of the last dt
 
     def reset(self) -> None:
@@ -357,7 +464,7 @@ class OnlineRBFGain:
         p = self.params
         if not (math.isfinite(e) and math.isfinite(edot) and math.isfinite(s) and math.isfinite(dt)):
             return p.k_max
-        phi = self.rbf.features_scalar(*self.norm.inputs_scalar(e, edot))
+        phi = self.step.features(self.index, e, edot)
         w = self.w
         raw = p.eta + float(w.dot(phi))
         k = min(raw, p.k_max)
@@ -371,8 +478,7 @@ class OnlineRBFGain:
         # Projection on the gain (anti-windup): while the estimate is at or above k_max the clip
         # discards any further growth, so only the leakage acts and ŵ cannot wind up.
         if raw < p.k_max:
-            phi *= a * abs(s)  # φ is the RBF's scratch buffer, not needed any more
-            w += phi
+            w += (a * abs(s)) * phi
         np.maximum(w, 0.0, out=w)  # projection onto the box
         np.minimum(w, p.w_max, out=w)
         return k
@@ -463,7 +569,10 @@ def load_gains(
 ) -> list[NetworkGain]:
     """The six offline network gains (order of ``CHANNELS``: x, y, z, φ, θ, ψ) of ``method``."""
     nets = load_networks(method, path, weight_set)
-    return [NetworkGain(net, norm, ch, method, scale) for ch, (net, norm) in nets.items()]
+    step = StepNetworks(list(nets.values()))  # one step evaluator for the six channels
+    return [
+        NetworkGain(net, norm, ch, method, scale, step, i) for i, (ch, (net, norm)) in enumerate(nets.items())
+    ]
 
 
 def _online_params(
@@ -500,13 +609,15 @@ def load_online_rbf_gains(
     """
     path = Path(path) if path is not None else weights_dir(weight_set) / "rbf.npz"
     nets = load_networks("rbf", path)
+    step = StepNetworks(list(nets.values()))
     with np.load(path, allow_pickle=False) as data:
         out = []
-        for ch, (rbf, norm) in nets.items():
+        for i, (ch, (rbf, norm)) in enumerate(nets.items()):
             if not isinstance(rbf, RBF):
                 raise WeightsError(f"{path}: channel {ch} is not an RBF network")
             params = _online_params(data, ch, norm, path, gamma_scale, sigma, sigma_scale)
-            out.append(OnlineRBFGain(rbf, norm, params, _get(data, f"{ch}__online_w0", path), ch))
+            w0 = _get(data, f"{ch}__online_w0", path)
+            out.append(OnlineRBFGain(rbf, norm, params, w0, ch, step, i))
     return out
 
 
@@ -528,7 +639,7 @@ def _offline(
     n = params.networks
     gains = load_gains(CONTROLLERS[name], weights, n.weights, n.output_scale)
     laws = [SlidingModeChannel(c, g) for c, g in zip(params.asmc.channels(), gains, strict=True)]
-    return cascade(name, model, params, laws)
+    return cascade(name, model, params, laws, prefetch=gains[0].step.prefetch)
 
 
 def abpsmc(model: Any, params: ControllerParams, weights: str | None = None, **kw: object) -> Any:
@@ -563,4 +674,4 @@ def arbfsmc_online(
     g_scale = n.online_gamma_scale if gamma_scale is None else gamma_scale
     gains = load_online_rbf_gains(weights, g_scale, sigma, n.weights, n.online_sigma_scale)
     laws = [SlidingModeChannel(c, g) for c, g in zip(params.asmc.channels(), gains, strict=True)]
-    return cascade("arbfsmc-online", model, params, laws)
+    return cascade("arbfsmc-online", model, params, laws, prefetch=gains[0].step.prefetch)
