@@ -380,23 +380,10 @@ def discrete_loop_gains(ctrl: str, params: Any, rate: float) -> list[float] | No
     A sampled boundary-layer SMC channel is stable only if this is < 2 (``quadlink.control.stability``,
     docs/thesis.md).
     """
-    from quadlink.control import params as control_params
-    from quadlink.control import stability
+    from quadlink.control.params import resolve_params
+    from quadlink.control.stability import discrete_loop_gains as loop_gains
 
-    try:
-        loop_gains = getattr(stability, "discrete_loop_gains", None)
-        resolve = getattr(control_params, "resolve_params", None)
-        if loop_gains is not None and resolve is not None:  # the controller package's own check
-            return loop_gains(ctrl, resolve(params), rate)
-        p = control_params.get_preset(params)
-        if ctrl == "smc":
-            return list(control_params.discrete_pole_products(p.smc, p.k_smc, 1.0 / rate))
-        if ctrl == "asmc" and p.default_law == "tracking":
-            k_max = tuple(q.k_max for q in p.tracking_law)
-            return list(control_params.discrete_pole_products(p.asmc, k_max, 1.0 / rate))
-    except (AttributeError, TypeError, ValueError) as exc:  # a parameter set this check cannot read
-        log.warning("discrete-time stability check unavailable for %r: %s", params, _one_line(exc))
-    return None
+    return loop_gains(ctrl, resolve_params(params), rate)
 
 
 def stability_problem(ctrl: str, params: Any, rate: float, output: str) -> str | None:

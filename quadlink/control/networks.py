@@ -2,9 +2,13 @@
 
 Each channel (x, y, z, φ, θ, ψ; ``params.CHANNELS``) has one small network that maps the channel's
 tracking error and its derivative (e [m or rad], ė [m/s or rad/s]) to the modulation gain k of the
-sliding-mode law (Eq. 4.78): the networks replace the adaptive law Eq. 4.71/4.79 they were
-trained on (``gains/``, torch, offline).  Here they are only *evaluated*, with numpy, from the
-weights shipped in ``gains/weights/{bp,lm,rbf}.npz`` (loaded with ``allow_pickle=False``).
+sliding-mode law (Eq. 4.78): the networks replace the adaptive law they were trained on (``gains/``,
+torch, offline).  Here they are only *evaluated*, with numpy, from the weights shipped as package
+data, one directory per weight set: ``quadlink/control/weights/<set>/{bp,lm,rbf}.npz`` (loaded with
+``allow_pickle=False``).  The set is ``[networks] weights`` of the controller parameters:
+"digital" (trained on the digital preset's tracking-law ASMC) or "thesis" (trained on Table 4.3's
+ASMC in the thesis-suite conditions); ``$QUADLINK_WEIGHTS_DIR``, when set, is the directory used
+instead, whatever the set.
 
 What the evaluators guarantee, for any input (including NaN/inf):
 
@@ -33,14 +37,16 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
+from typing import Any
 
 import numpy as np
 
-from quadlink.control.params import CHANNELS
+from quadlink.control.params import CHANNELS, WEIGHT_SETS, ControllerParams
+from quadlink.control.smc_law import SlidingModeChannel
 
 METHODS: tuple[str, ...] = ("bp", "lm", "rbf")
 FORMAT_VERSION = 1
@@ -50,13 +56,20 @@ class WeightsError(ValueError):
     """A missing, malformed or inconsistent weights file.  The message is one user-facing line."""
 
 
-def default_weights_dir() -> Path:
-    """Directory of the shipped weights: ``$QUADLINK_WEIGHTS_DIR`` or ``gains/weights`` next to
-    the ``quadlink`` package (a file path, not an import: the flight side never imports ``gains``)."""
+def weights_dir(weight_set: str = "digital") -> Path:
+    """Directory of a weight set: ``$QUADLINK_WEIGHTS_DIR`` when set, else the package data
+    ``quadlink/control/weights/<set>/`` (sets: :data:`~quadlink.control.params.WEIGHT_SETS`)."""
     env = os.environ.get("QUADLINK_WEIGHTS_DIR")
     if env:
         return Path(env)
-    return Path(__file__).resolve().parents[2] / "gains" / "weights"
+    if weight_set not in WEIGHT_SETS:
+        raise WeightsError(f"unknown weight set {weight_set!r}; valid: {', '.join(WEIGHT_SETS)}")
+    return Path(__file__).resolve().parent / "weights" / weight_set
+
+
+def default_weights_dir() -> Path:
+    """The "digital" weight set's directory (:func:`weights_dir`)."""
+    return weights_dir("digital")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -78,6 +91,8 @@ class Normalisation:
     out_hi: float
     k_min: float
     k_max: float
+    _lo: tuple[float, float] = field(init=False, repr=False, compare=False, default=(0.0, 0.0))
+    _hi: tuple[float, float] = field(init=False, repr=False, compare=False, default=(0.0, 0.0))
 
     def __post_init__(self) -> None:
         lo = np.asarray(self.in_lo, dtype=float).reshape(2)
@@ -134,16 +149,12 @@ class MLP:
     """Feed-forward network: tanh hidden layers, linear output (MATLAB tansig/purelin).
 
     weights[i]: (n_out, n_in), biases[i]: (n_out,).  Shapes 2-16-16-1 (BP) or 2-16-1 (LM).
+    ``__call__`` evaluates a batch of inputs; one input per channel and control step goes through
+    :class:`StepNetworks`.
     """
 
     weights: tuple[np.ndarray, ...]
     biases: tuple[np.ndarray, ...]
-
-    def __post_init__(self) -> None:
-        W0 = np.asarray(self.weights[0], dtype=float)
-        # column views for the single-sample path (one fused multiply-add per input)
-        object.__setattr__(self, "_w0a", W0[:, 0].copy())
-        object.__setattr__(self, "_w0b", W0[:, 1].copy())
 
     def __call__(self, xn: np.ndarray) -> np.ndarray:
         """xn (N, 2) or (2,) normalised inputs → (N,) or scalar normalised output."""
@@ -154,17 +165,6 @@ class MLP:
             if i < last:
                 h = np.tanh(h)
         return h[..., 0]
-
-    def scalar(self, x0: float, x1: float) -> float:
-        """Same as ``__call__`` for one normalised input (x0, x1), with fewer numpy calls."""
-        n = len(self.weights)
-        h = self._w0a * x0 + self._w0b * x1 + self.biases[0]
-        if n == 1:
-            return float(h[0])
-        h = np.tanh(h)
-        for i in range(1, n - 1):
-            h = np.tanh(self.weights[i] @ h + self.biases[i])
-        return float(self.weights[-1][0] @ h) + float(self.biases[-1][0])
 
 
 @dataclass(frozen=True)
@@ -185,24 +185,154 @@ class RBF:
         d2 = np.sum((xn[..., None, :] - self.centres) ** 2, axis=-1)
         return np.exp(-0.5 * d2 / (self.width * self.width))
 
-    def __post_init__(self) -> None:
-        c = np.asarray(self.centres, dtype=float)
-        object.__setattr__(self, "_c0", c[:, 0].copy())
-        object.__setattr__(self, "_c1", c[:, 1].copy())
-        object.__setattr__(self, "_inv2w2", -0.5 / (self.width * self.width))
-
     def __call__(self, xn: np.ndarray) -> np.ndarray:
         return self.features(xn) @ self.weights + self.bias
 
-    def features_scalar(self, x0: float, x1: float) -> np.ndarray:
-        """φ (M,) for one normalised input (x0, x1)."""
-        d0 = self._c0 - x0
-        d1 = self._c1 - x1
-        return np.exp((d0 * d0 + d1 * d1) * self._inv2w2)
 
-    def scalar(self, x0: float, x1: float) -> float:
-        """Same as ``__call__`` for one normalised input."""
-        return float(self.features_scalar(x0, x1) @ self.weights) + self.bias
+def _block_diag(blocks: list[np.ndarray]) -> np.ndarray:
+    rows, cols = sum(b.shape[0] for b in blocks), sum(b.shape[1] for b in blocks)
+    out = np.zeros((rows, cols))
+    r = c = 0
+    for b in blocks:
+        out[r : r + b.shape[0], c : c + b.shape[1]] = b
+        r, c = r + b.shape[0], c + b.shape[1]
+    return out
+
+
+class _Plan:
+    """One group of channels evaluated in one pass: block-diagonal layers and their buffers."""
+
+    def __init__(self, nets: list[MLP | RBF]) -> None:
+        self.n = len(nets)
+        mlps = [net for net in nets if isinstance(net, MLP)]
+        rbfs = [net for net in nets if isinstance(net, RBF)]
+        if len(mlps) == len(nets):
+            depth = {len(net.weights) for net in mlps}
+            if len(depth) != 1:
+                raise WeightsError("networks of one step group need the same number of layers")
+            self.kind = "mlp"
+            # layer i: [blockdiag(W_i of each net) | concatenated b_i], applied to [inputs, 1]; each
+            # layer's output is written into the next input buffer, whose last entry stays 1
+            self.W = []
+            for i in range(depth.pop()):
+                block = _block_diag([np.asarray(net.weights[i], float) for net in mlps])
+                bias = np.concatenate([np.asarray(net.biases[i], float) for net in mlps])
+                self.W.append(np.column_stack([block, bias]))
+            self.bufs = [np.ones(w.shape[1]) for w in self.W]  # [x0, x1, x0', x1', ..., 1], [h, 1], ...
+            self.outs = [b[:-1] for b in self.bufs[1:]]
+        elif len(rbfs) == len(nets):
+            self.kind = "rbf"
+            rows, wts, offs = [], [], [0]
+            for rnet in rbfs:
+                c = np.asarray(rnet.centres, dtype=float)
+                a = -0.5 / (rnet.width * rnet.width)
+                # −|x − c_j|²/(2w²) = a(|c_j|² − 2c_j·x + |x|²): the row [−2a c_j0, −2a c_j1, a, a|c_j|²]
+                # times [x0, x1, |x|², 1]
+                rows.append(
+                    np.column_stack(
+                        [-2 * a * c[:, 0], -2 * a * c[:, 1], np.full(len(c), a), a * (c * c).sum(1)]
+                    )
+                )
+                wts.append(np.asarray(rnet.weights, dtype=float).reshape(1, -1))
+                offs.append(offs[-1] + len(c))
+            self.rows, self.wts = _block_diag(rows), _block_diag(wts)
+            self.bias = np.array([float(rnet.bias) for rnet in rbfs])
+            self.offsets = offs
+            self.x = np.ones(4 * self.n)
+            self.phi = np.zeros(offs[-1])
+            self.y = np.zeros(self.n)
+        else:
+            raise WeightsError("networks of one step group must all be MLPs or all RBFs")
+
+    def features(self, xs: list[float]) -> np.ndarray:
+        """RBF: φ of every channel of the group, concatenated (a buffer the next call overwrites)."""
+        x = self.x
+        for j in range(self.n):
+            x0, x1 = xs[2 * j], xs[2 * j + 1]
+            x[4 * j : 4 * j + 3] = (x0, x1, x0 * x0 + x1 * x1)
+        self.rows.dot(x, out=self.phi)  # ndarray.dot: no __array_function__ dispatch
+        return np.exp(self.phi, out=self.phi)
+
+    def outputs(self, xs: list[float]) -> list[float]:
+        """Normalised outputs of the group's networks for the normalised inputs xs = [x0, x1, ...]."""
+        if self.kind == "rbf":
+            y = self.wts.dot(self.features(xs), out=self.y)
+            y += self.bias
+            return y.tolist()
+        x = self.bufs[0]
+        x[:-1] = xs
+        for w, h, nxt in zip(self.W[:-1], self.outs, self.bufs[1:], strict=True):  # the hidden layers
+            w.dot(x, out=h)  # ndarray.dot: no __array_function__ dispatch
+            np.tanh(h, out=h)
+            x = nxt
+        out: list[float] = self.W[-1].dot(x).tolist()
+        return out
+
+
+class StepNetworks:
+    """The per-step evaluation of the six channels' networks (one method): each control step, the
+    channels whose (e, ė) are known at the same point of the cascade are evaluated together in one
+    block-diagonal pass (:meth:`prefetch`, called by the cascade), so six small networks cost about
+    the numpy calls of two; a channel asked with other inputs than prefetched is evaluated alone.
+    Exactly the networks of ``__call__`` (a test compares them).  Not re-entrant (buffers): one per
+    controller.
+    """
+
+    def __init__(self, nets: list[tuple[MLP | RBF, Normalisation]]) -> None:
+        self.nets = [n for n, _ in nets]
+        self.norms = [m for _, m in nets]
+        self._plans: dict[tuple[int, ...], _Plan] = {}
+        self._cache: list[tuple[float, float, float] | None] = [None] * len(nets)  # (e, ė, y or -1)
+        self._phi: list[tuple[float, float, np.ndarray] | None] = [None] * len(nets)
+
+    def _plan(self, idx: tuple[int, ...]) -> _Plan:
+        plan = self._plans.get(idx)
+        if plan is None:
+            plan = self._plans[idx] = _Plan([self.nets[i] for i in idx])
+        return plan
+
+    def _inputs(self, idx: tuple[int, ...], e: tuple[float, ...], edot: tuple[float, ...]) -> list[float]:
+        xs: list[float] = []
+        for i, a, b in zip(idx, e, edot, strict=True):
+            xs.extend(self.norms[i].inputs_scalar(a, b))
+        return xs
+
+    def prefetch(self, idx: tuple[int, ...], e: tuple[float, ...], edot: tuple[float, ...]) -> None:
+        """Evaluate channels ``idx`` at (e, ė) now; their gains then find the result.  Channels with
+        a non-finite input are left out (their gain handles it)."""
+        ok = [
+            j for j, (a, b) in enumerate(zip(e, edot, strict=True)) if math.isfinite(a) and math.isfinite(b)
+        ]
+        if len(ok) != len(idx):
+            idx, e, edot = tuple(idx[j] for j in ok), tuple(e[j] for j in ok), tuple(edot[j] for j in ok)
+        if not idx:
+            return
+        plan = self._plan(idx)
+        xs = self._inputs(idx, e, edot)
+        if plan.kind == "rbf":
+            phi = plan.features(xs)
+            for j, i in enumerate(idx):
+                self._phi[i] = (e[j], edot[j], phi[plan.offsets[j] : plan.offsets[j + 1]])
+            ys = (plan.wts.dot(phi) + plan.bias).tolist()
+        else:
+            ys = plan.outputs(xs)
+        for i, a, b, y in zip(idx, e, edot, ys, strict=True):
+            self._cache[i] = (a, b, y)
+
+    def output(self, i: int, e: float, edot: float) -> float:
+        """Normalised network output of channel i at finite (e, ė) (the prefetched value if it was
+        for these inputs: a network is a pure function of them)."""
+        c = self._cache[i]
+        if c is not None and c[0] == e and c[1] == edot:
+            return c[2]
+        return self._plan((i,)).outputs(self._inputs((i,), (e,), (edot,)))[0]
+
+    def features(self, i: int, e: float, edot: float) -> np.ndarray:
+        """RBF features φ of channel i at finite (e, ė) (a view of a buffer: use it before the next call)."""
+        c = self._phi[i]
+        if c is not None and c[0] == e and c[1] == edot:
+            return c[2]
+        return self._plan((i,)).features(self._inputs((i,), (e,), (edot,)))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -213,26 +343,43 @@ class NetworkGain:
     """Modulation gain k(e, ė) of one channel from an offline-trained network (ABPSMC/ALMSMC/ARBFSMC).
 
     Stateless between steps; ``update`` ignores t, dt, s and u_l (the network's inputs are e, ė).
+    ``scale`` > 0 multiplies the returned k (``[networks] output_scale``, the aggressiveness knob;
+    1 = the network as trained).  ``step``/``index``: the :class:`StepNetworks` of the controller's
+    six channels and this channel's place in it (None: a step evaluator of its own).
     """
 
-    def __init__(self, net: MLP | RBF, norm: Normalisation, channel: str = "", method: str = "") -> None:
+    def __init__(
+        self,
+        net: MLP | RBF,
+        norm: Normalisation,
+        channel: str = "",
+        method: str = "",
+        scale: float = 1.0,
+        step: StepNetworks | None = None,
+        index: int = 0,
+    ) -> None:
+        if not (math.isfinite(scale) and scale > 0):
+            raise WeightsError(f"network output scale must be > 0, got {scale!r}")
         self.net = net
         self.norm = norm
         self.channel = channel
         self.method = method
+        self.scale = scale
+        self.step = step if step is not None else StepNetworks([(net, norm)])
+        self.index = index if step is not None else 0
 
     def reset(self) -> None:
         """Nothing to reset (the offline networks have no state)."""
 
     def evaluate(self, e: np.ndarray, edot: np.ndarray) -> np.ndarray:
-        """Vectorised k for arrays of e, ė (same shape) → array of k, each in [k_min, k_max]."""
+        """Vectorised k for arrays of e, ė (same shape) → array of k, each in scale·[k_min, k_max]."""
         e = np.asarray(e, dtype=float)
         edot = np.asarray(edot, dtype=float)
         x = np.stack([e, edot], axis=-1)
         bad = ~np.all(np.isfinite(x), axis=-1)
         x = np.where(np.isfinite(x), x, 0.0)
         k = self.norm.outputs(self.net(self.norm.inputs(x)))
-        return np.where(bad, self.norm.k_max, k)
+        return self.scale * np.where(bad, self.norm.k_max, k)
 
     def evaluate_x(self, X: np.ndarray) -> np.ndarray:
         """k for an (N, 2) array of (e, ė) rows."""
@@ -240,10 +387,10 @@ class NetworkGain:
         return self.evaluate(X[:, 0], X[:, 1])
 
     def update(self, t: float, dt: float, e: float, edot: float, s: float, u_l: float) -> float:
-        """k for this step [channel units of the control law]; always finite, k_min ≤ k ≤ k_max."""
+        """k for this step [channel units of the control law]; always finite, in scale·[k_min, k_max]."""
         if not (math.isfinite(e) and math.isfinite(edot)):
-            return self.norm.k_max
-        return self.norm.output_scalar(self.net.scalar(*self.norm.inputs_scalar(e, edot)))
+            return self.scale * self.norm.k_max
+        return self.scale * self.norm.output_scalar(self.step.output(self.index, e, edot))
 
 
 @dataclass(frozen=True)
@@ -286,7 +433,14 @@ class OnlineRBFGain:
     """
 
     def __init__(
-        self, rbf: RBF, norm: Normalisation, params: OnlineRBFParams, w0: np.ndarray, channel: str = ""
+        self,
+        rbf: RBF,
+        norm: Normalisation,
+        params: OnlineRBFParams,
+        w0: np.ndarray,
+        channel: str = "",
+        step: StepNetworks | None = None,
+        index: int = 0,
     ) -> None:
         w0 = np.asarray(w0, dtype=float).reshape(-1)
         if w0.shape != (len(rbf.centres),) or not np.all(np.isfinite(w0)):
@@ -297,6 +451,9 @@ class OnlineRBFGain:
         self.channel = channel
         self.w0 = np.clip(w0, 0.0, params.w_max)
         self.w = self.w0.copy()
+        self.step = step if step is not None else StepNetworks([(rbf, norm)])
+        self.index = index if step is not None else 0
+        self._leak: tuple[float, np.ndarray] = (math.nan, self.w0)  # (dt, dt·Γσ·ŵ₀) of the last dt
 
     def reset(self) -> None:
         """Back to the offline weights ŵ₀."""
@@ -305,16 +462,25 @@ class OnlineRBFGain:
     def update(self, t: float, dt: float, e: float, edot: float, s: float, u_l: float) -> float:
         """One adaptation step, then k [channel units]; always finite, η ≤ k ≤ k_max."""
         p = self.params
-        if not all(math.isfinite(v) for v in (e, edot, s, dt)):
+        if not (math.isfinite(e) and math.isfinite(edot) and math.isfinite(s) and math.isfinite(dt)):
             return p.k_max
-        phi = self.rbf.features_scalar(*self.norm.inputs_scalar(e, edot))
-        raw = p.eta + float(self.w @ phi)
+        phi = self.step.features(self.index, e, edot)
+        w = self.w
+        raw = p.eta + float(w.dot(phi))
         k = min(raw, p.k_max)
+        # ŵ ← clip(ŵ + dt·Γ(φ|s| − σ(ŵ − ŵ₀)), 0, w_max), in place:
+        #   ŵ·(1 − dt·Γσ) + dt·Γσ·ŵ₀ + dt·Γ|s|·φ
+        a = max(dt, 0.0) * p.gamma
+        if self._leak[0] != dt:
+            self._leak = (dt, (a * p.sigma) * self.w0)
+        w *= 1.0 - a * p.sigma
+        w += self._leak[1]
         # Projection on the gain (anti-windup): while the estimate is at or above k_max the clip
         # discards any further growth, so only the leakage acts and ŵ cannot wind up.
-        growth = phi * abs(s) if raw < p.k_max else 0.0
-        w = self.w + max(dt, 0.0) * p.gamma * (growth - p.sigma * (self.w - self.w0))
-        self.w = np.clip(w, 0.0, p.w_max)  # projection onto the box
+        if raw < p.k_max:
+            w += (a * abs(s)) * phi
+        np.maximum(w, 0.0, out=w)  # projection onto the box
+        np.minimum(w, p.w_max, out=w)
         return k
 
 
@@ -371,16 +537,22 @@ def _channel(data: np.lib.npyio.NpzFile, ch: str, path: Path) -> tuple[MLP | RBF
     raise WeightsError(f"{path}: unknown network kind {kind!r}")
 
 
-def load_networks(method: str, path: str | Path | None = None) -> dict[str, tuple[MLP | RBF, Normalisation]]:
-    """Read ``{method}.npz`` → {channel: (network, normalisation)} for the six channels.
+def load_networks(
+    method: str, path: str | Path | None = None, weight_set: str = "digital"
+) -> dict[str, tuple[MLP | RBF, Normalisation]]:
+    """Read ``{method}.npz`` of ``weight_set`` (or the file ``path``) → {channel: (network,
+    normalisation)} for the six channels.
 
     Raises :class:`WeightsError` (one line) on a missing/malformed file.
     """
     if method not in METHODS:
         raise WeightsError(f"unknown network method {method!r} (choose from {', '.join(METHODS)})")
-    path = Path(path) if path is not None else default_weights_dir() / f"{method}.npz"
+    path = Path(path) if path is not None else weights_dir(weight_set) / f"{method}.npz"
     if not path.is_file():
-        raise WeightsError(f"weights file not found: {path} (run `quadlink train --method {method}`)")
+        raise WeightsError(
+            f"weights file not found: {path} (weight set {weight_set!r} has no {method} networks; "
+            f"train them with `quadlink train --method {method}`)"
+        )
     try:
         data = np.load(path, allow_pickle=False)
     except (OSError, ValueError) as exc:
@@ -392,10 +564,15 @@ def load_networks(method: str, path: str | Path | None = None) -> dict[str, tupl
         return {ch: _channel(data, ch, path) for ch in CHANNELS}
 
 
-def load_gains(method: str, path: str | Path | None = None) -> list[NetworkGain]:
+def load_gains(
+    method: str, path: str | Path | None = None, weight_set: str = "digital", scale: float = 1.0
+) -> list[NetworkGain]:
     """The six offline network gains (order of ``CHANNELS``: x, y, z, φ, θ, ψ) of ``method``."""
-    nets = load_networks(method, path)
-    return [NetworkGain(net, norm, ch, method) for ch, (net, norm) in nets.items()]
+    nets = load_networks(method, path, weight_set)
+    step = StepNetworks(list(nets.values()))  # one step evaluator for the six channels
+    return [
+        NetworkGain(net, norm, ch, method, scale, step, i) for i, (ch, (net, norm)) in enumerate(nets.items())
+    ]
 
 
 def _online_params(
@@ -405,10 +582,11 @@ def _online_params(
     path: Path,
     gamma_scale: float,
     sigma: float | None,
+    sigma_scale: float = 1.0,
 ) -> OnlineRBFParams:
     return OnlineRBFParams(
         gamma=_scalar(data, f"{ch}__online_gamma", path) * gamma_scale,
-        sigma=_scalar(data, f"{ch}__online_sigma", path) if sigma is None else sigma,
+        sigma=(_scalar(data, f"{ch}__online_sigma", path) if sigma is None else sigma) * sigma_scale,
         w_max=_scalar(data, f"{ch}__online_w_max", path),
         eta=norm.k_min,
         k_max=_scalar(data, f"{ch}__online_k_max", path),
@@ -416,69 +594,84 @@ def _online_params(
 
 
 def load_online_rbf_gains(
-    path: str | Path | None = None, gamma_scale: float = 1.0, sigma: float | None = None
+    path: str | Path | None = None,
+    gamma_scale: float = 1.0,
+    sigma: float | None = None,
+    weight_set: str = "digital",
+    sigma_scale: float = 1.0,
 ) -> list[OnlineRBFGain]:
     """The six online-adaptive RBF gains, warm-started from the shipped offline RBF weights.
 
     Γ, σ, w_max, k_max, ŵ₀ per channel come from the file (``{ch}__online_gamma``, ``__online_sigma``,
     ``__online_w_max``, ``__online_k_max``, ``__online_w0``; chosen at training time from the
-    adaptive law's rates, docs/gains.md); ``gamma_scale`` multiplies Γ, ``sigma`` overrides σ.
+    adaptive law's rates, docs/gains.md); ``gamma_scale`` multiplies Γ, ``sigma_scale`` σ, and
+    ``sigma`` (if given) overrides σ.
     """
-    path = Path(path) if path is not None else default_weights_dir() / "rbf.npz"
+    path = Path(path) if path is not None else weights_dir(weight_set) / "rbf.npz"
     nets = load_networks("rbf", path)
+    step = StepNetworks(list(nets.values()))
     with np.load(path, allow_pickle=False) as data:
         out = []
-        for ch, (rbf, norm) in nets.items():
+        for i, (ch, (rbf, norm)) in enumerate(nets.items()):
             if not isinstance(rbf, RBF):
                 raise WeightsError(f"{path}: channel {ch} is not an RBF network")
-            params = _online_params(data, ch, norm, path, gamma_scale, sigma)
-            out.append(OnlineRBFGain(rbf, norm, params, _get(data, f"{ch}__online_w0", path), ch))
+            params = _online_params(data, ch, norm, path, gamma_scale, sigma, sigma_scale)
+            w0 = _get(data, f"{ch}__online_w0", path)
+            out.append(OnlineRBFGain(rbf, norm, params, w0, ch, step, i))
     return out
 
 
 # ----------------------------------------------------------------------------------------------
-# controllers "abpsmc", "almsmc", "arbfsmc", "arbfsmc-online" (factory plug-in)
+# controllers "abpsmc", "almsmc", "arbfsmc", "arbfsmc-online" (registered in quadlink.control.factory)
 
-CONTROLLERS: dict[str, str] = {"abpsmc": "bp", "almsmc": "lm", "arbfsmc": "rbf", "arbfsmc-online": "rbf"}
-
-
-def _check_kw(name: str, kw: dict[str, object], allowed: tuple[str, ...]) -> None:
-    bad = sorted(set(kw) - set(allowed) - {"law"})  # "law" is ASMC's option; ignored here
-    if bad:
-        raise ValueError(
-            f"controller {name}: unknown option(s) {', '.join(bad)}; valid: {', '.join(allowed)}"
-        )
+#: controller name -> network method (weights file ``{method}.npz``)
+CONTROLLERS: Mapping[str, str] = MappingProxyType(
+    {"abpsmc": "bp", "almsmc": "lm", "arbfsmc": "rbf", "arbfsmc-online": "rbf"}
+)
 
 
-def _offline_builder(ctrl: str) -> Callable[..., NetworkGain]:
-    method = CONTROLLERS[ctrl]
+def _offline(
+    name: str, model: Any, params: ControllerParams, weights: str | None, kw: Mapping[str, object]
+) -> Any:
+    from quadlink.control.factory import _no_options, cascade
 
-    def build(i: int, channel: str, preset: object, model: object, weights: str | None = None, **kw: object):
-        """Channel ``channel``'s gain from ``{method}.npz`` (``weights`` = another file)."""
-        _check_kw(ctrl, kw, ("weights",))
-        net, norm = load_networks(method, weights)[channel]
-        return NetworkGain(net, norm, channel, method)
-
-    return build
+    _no_options(name, kw)
+    n = params.networks
+    gains = load_gains(CONTROLLERS[name], weights, n.weights, n.output_scale)
+    laws = [SlidingModeChannel(c, g) for c, g in zip(params.asmc.channels(), gains, strict=True)]
+    return cascade(name, model, params, laws, prefetch=gains[0].step.prefetch)
 
 
-def _online_builder(
-    i: int,
-    channel: str,
-    preset: object,
-    model: object,
+def abpsmc(model: Any, params: ControllerParams, weights: str | None = None, **kw: object) -> Any:
+    """ABPSMC: the cascade with the BP networks' gains (``weights``: another bp.npz file)."""
+    return _offline("abpsmc", model, params, weights, kw)
+
+
+def almsmc(model: Any, params: ControllerParams, weights: str | None = None, **kw: object) -> Any:
+    """ALMSMC: the cascade with the Levenberg–Marquardt networks' gains."""
+    return _offline("almsmc", model, params, weights, kw)
+
+
+def arbfsmc(model: Any, params: ControllerParams, weights: str | None = None, **kw: object) -> Any:
+    """ARBFSMC: the cascade with the offline RBF networks' gains."""
+    return _offline("arbfsmc", model, params, weights, kw)
+
+
+def arbfsmc_online(
+    model: Any,
+    params: ControllerParams,
     weights: str | None = None,
-    gamma_scale: float = 1.0,
+    gamma_scale: float | None = None,
     sigma: float | None = None,
     **kw: object,
-) -> OnlineRBFGain:
-    """Channel ``channel``'s online-adaptive RBF gain (warm start: ``rbf.npz`` or ``weights``)."""
-    _check_kw("arbfsmc-online", kw, ("weights", "gamma_scale", "sigma"))
-    return load_online_rbf_gains(weights, gamma_scale, sigma)[CHANNELS.index(channel)]
+) -> Any:
+    """ARBFSMC-online: online-adaptive RBF gains warm-started from rbf.npz (``weights``: another
+    file); ``gamma_scale`` overrides ``[networks] online_gamma_scale``, ``sigma`` the file's σ."""
+    from quadlink.control.factory import _no_options, cascade
 
-
-#: controller name -> gain builder, read (read-only) by quadlink.control.factory.controller_registry
-BUILDERS: Mapping[str, Callable[..., object]] = MappingProxyType(
-    {ctrl: _offline_builder(ctrl) for ctrl in ("abpsmc", "almsmc", "arbfsmc")}
-    | {"arbfsmc-online": _online_builder}
-)
+    _no_options("arbfsmc-online", kw)
+    n = params.networks
+    g_scale = n.online_gamma_scale if gamma_scale is None else gamma_scale
+    gains = load_online_rbf_gains(weights, g_scale, sigma, n.weights, n.online_sigma_scale)
+    laws = [SlidingModeChannel(c, g) for c, g in zip(params.asmc.channels(), gains, strict=True)]
+    return cascade("arbfsmc-online", model, params, laws, prefetch=gains[0].step.prefetch)
