@@ -283,7 +283,7 @@ def _nets(repeat: int) -> Any:
 
 #: The training data set ``quadlink train`` writes (not in git); its x-channel training split is
 #: timed when it is there, otherwise a synthetic regression of the same shape.
-DATASET = Path(__file__).resolve().parent / "data" / "dataset.npz"
+DATASET = Path(__file__).resolve().parent / "data" / "digital.npz"
 
 
 def _train_real(path: Path, n: int) -> dict[str, Any]:
@@ -321,7 +321,7 @@ def _train(n: int) -> Any:
 
         r = _bench_training(n)
         r["data"] = (
-            "synthetic (e, ė) → k regression of the training split's shape; gains/data/dataset.npz absent"
+            "synthetic (e, ė) → k regression of the training split's shape; gains/data/digital.npz absent"
         )
     r["lm_over_bp"] = r["lm_epoch_s"] / r["bp_epoch_s"]
     return r

@@ -1,11 +1,19 @@
 """Training data for the network gains: (e, ė) → k per channel, from closed-loop ASMC flights.
 
-Source ``inprocess`` (the real one, thesis sections 5.3-5.4): a schedule of in-process ASMC flights
-(``gains.inprocess.simulate``) with the preset whose adaptive law really adapts (``digital``,
-law "tracking") over varied trajectories, disturbance scales, wind and seeds; each control step
-of each flight gives one sample per channel: inputs (e, ė), target k (the adaptive law's output
-that step).  Source ``synthetic`` (tests and offline development only): a seeded random error
-process with the same leakage law applied to it — same shapes, no simulator.
+Two weight sets (:data:`SETS`), each from its own ASMC and flight conditions:
+
+* ``digital``: a schedule of in-process ASMC flights (``gains.inprocess.simulate``) with the
+  ``digital`` preset and its adapting law "tracking", 250 Hz, over varied trajectories,
+  disturbance scales, wind and seeds;
+* ``thesis``: Table 4.3's ASMC (law Eq. 4.71/4.79 as printed, ``thesis`` preset) flown in the
+  thesis suite's conditions (``gains.scenarios.THESIS_SUITE_SCENARIO``: ideal actuators, lumped
+  disturbance × 0.15, seeded) on the thesis trajectory, control every 1e-4 s (the thesis's step;
+  1 000 000 samples are what one 100 s flight gives there, as in the thesis), no controller input
+  clamp where this quadlink offers the option.
+
+Each control step of each flight gives one sample per channel: inputs (e, ė), target k (the
+adaptive law's output that step).  Source ``synthetic`` (tests and offline development only): a
+seeded random error process with a leakage law applied to it — same shapes, no simulator.
 
 Samples of all flights are pooled, ``samples`` of them drawn per channel without replacement
 (seeded) and split 70/15/15 at random into train/validation/test (as MATLAB ``dividerand``,
@@ -17,16 +25,20 @@ Saved with its metadata (seed, flight schedule, config) to one ``.npz``.
 from __future__ import annotations
 
 import json
+import logging
 import multiprocessing as mp
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
 
-from gains.fit import ChannelData, Progress
+from gains.fit import ChannelData
 from quadlink.control.networks import CHANNELS
+
+log = logging.getLogger(__name__)
 
 SPLIT = (0.70, 0.15, 0.15)
 TRAJECTORIES = ("thesis", "circle", "figure8", "hover", "step")
@@ -36,7 +48,8 @@ TRAJECTORIES = ("thesis", "circle", "figure8", "hover", "step")
 class FlightSpec:
     """One in-process flight: trajectory name and parameter overrides (pairs), duration [s] (None =
     the reference's own), lumped disturbance profile and scale, mean wind [m/s] (with moderate
-    turbulence and gusts when > 0), telemetry-noise scale, seed (vehicle and sensors)."""
+    turbulence and gusts when > 0), telemetry-noise scale, seed (vehicle and sensors); scenario: a
+    ``gains.scenarios`` name whose vehicle and settings replace disturbance ... sensor_noise."""
 
     traj: str
     traj_kw: tuple[tuple[str, float], ...]
@@ -46,6 +59,7 @@ class FlightSpec:
     wind: float
     sensor_noise: float
     seed: int
+    scenario: str = ""
 
 
 @dataclass(frozen=True)
@@ -54,7 +68,11 @@ class DataConfig:
     "synthetic"; preset/law: the ASMC whose adaptive gain is the target; rate [Hz] control rate;
     flight_duration [s] cap per flight (in-process flights last their reference's duration up to
     it); workers: processes for the flights; dist_scales: "thesis" lumped-disturbance scales
-    (0 = none); winds: mean wind speeds [m/s]."""
+    (0 = none); winds: mean wind speeds [m/s]; scenario: a ``gains.scenarios`` name whose vehicle
+    and simulation settings every flight uses (then only ``trajectories`` and the seed vary; ""
+    = the varied schedule above); trajectories: the references flown; input_clamp: the
+    controller's input clamp (False = none, the thesis suite); cmd_filter_wn [rad/s]: command
+    filter (None = the preset's)."""
 
     samples: int = 1_000_000
     seed: int = 0
@@ -66,6 +84,56 @@ class DataConfig:
     workers: int = 2
     dist_scales: tuple[float, ...] = (0.0, 0.5, 1.0, 2.0, 3.0)
     winds: tuple[float, ...] = (0.0, 3.0, 6.0)
+    scenario: str = ""
+    trajectories: tuple[str, ...] = TRAJECTORIES
+    input_clamp: bool = True
+    cmd_filter_wn: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.source not in ("inprocess", "synthetic"):
+            raise ValueError(f"unknown data source {self.source!r} (inprocess | synthetic)")
+        if self.samples < 20:
+            raise ValueError(f"need at least 20 samples per channel, got {self.samples}")
+        if not (self.rate > 0 and self.flight_duration > 0 and self.workers >= 1):
+            raise ValueError("data rate and flight duration must be > 0, workers >= 1")
+        bad = [t for t in self.trajectories if t not in TRAJECTORIES]
+        if bad or not self.trajectories:
+            raise ValueError(f"unknown trajectories {bad}; valid: {', '.join(TRAJECTORIES)}")
+
+
+#: The two weight sets and the data each is trained on (``quadlink train --set``).
+SETS: dict[str, DataConfig] = {
+    "digital": DataConfig(),
+    "thesis": DataConfig(
+        preset="thesis",
+        law="thesis",
+        rate=10_000.0,
+        scenario="thesis-lumped",
+        trajectories=("thesis",),
+        input_clamp=False,
+    ),
+}
+SET_DESCRIPTIONS = {
+    "digital": "the digital preset's ASMC (adapting law 'tracking'), 250 Hz, varied trajectories, "
+    "lumped disturbance scales, wind and telemetry noise",
+    "thesis": "Table 4.3's ASMC (Eq. 4.71/4.79 as printed, thesis preset) in the thesis suite's "
+    "conditions (scenario thesis-lumped: ideal actuators, lumped disturbance x 0.15), thesis "
+    "trajectory, control every 1e-4 s",
+}
+
+
+def config_from_meta(meta: dict[str, Any]) -> DataConfig:
+    """The DataConfig recorded in a data set's (or report's) metadata (unknown keys ignored)."""
+    names = {f.name for f in fields(DataConfig)}
+    cfg = meta.get("config", meta)
+    return DataConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in cfg.items() if k in names})
+
+
+def set_config(name: str, **overrides: Any) -> DataConfig:
+    """The data configuration of weight set ``name`` with ``overrides`` (samples, seed ...)."""
+    if name not in SETS:
+        raise ValueError(f"unknown weight set {name!r}; valid: {', '.join(SETS)}")
+    return replace(SETS[name], **overrides)
 
 
 @dataclass
@@ -106,9 +174,27 @@ def _duration(spec_traj: str, kw: tuple[tuple[str, float], ...], cfg: DataConfig
 def flight_schedule(cfg: DataConfig) -> list[FlightSpec]:
     """Enough flights for ``cfg.samples`` samples per channel (plus 5 % margin), cycling over
     trajectories × disturbance scales × winds in a seeded random order, with seeded trajectory
-    parameters, telemetry noise on a third of the flights, and per-flight seeds."""
+    parameters, telemetry noise on a third of the flights, and per-flight seeds.  With a
+    ``scenario``: its trajectories with their own parameters, the scenario's settings, per-flight
+    seeds (random 31-bit, so not the comparison's seeds 0, 1, ...)."""
     rng = np.random.default_rng(cfg.seed)
-    combos = [(t, d, w) for t in TRAJECTORIES for d in cfg.dist_scales for w in cfg.winds]
+    if cfg.scenario:
+        from gains.scenarios import get_scenarios
+
+        sc = get_scenarios([cfg.scenario])[0]
+        dist = str(sc.sim.get("disturbance", "none"))
+        scale = float(sc.sim.get("disturbance_scale", 1.0)) if dist != "none" else 0.0
+        wind = float(sc.sim.get("wind_speed", 0.0))
+        specs: list[FlightSpec] = []
+        steps = 0
+        while steps < 1.05 * cfg.samples:
+            t = cfg.trajectories[len(specs) % len(cfg.trajectories)]
+            dur = _duration(t, (), cfg)
+            seed = int(rng.integers(2**31))
+            specs.append(FlightSpec(t, (), dur, dist, scale, wind, sc.sensor_noise, seed, sc.name))
+            steps += int(round(dur * cfg.rate))
+        return specs
+    combos = [(t, d, w) for t in cfg.trajectories for d in cfg.dist_scales for w in cfg.winds]
     order = rng.permutation(len(combos))
     specs: list[FlightSpec] = []
     steps = 0
@@ -157,48 +243,96 @@ def synthetic_flight(spec: FlightSpec, cfg: DataConfig) -> dict[str, np.ndarray]
     return out
 
 
+def controller_params(cfg: DataConfig) -> tuple[Any, str]:
+    """The ``preset`` argument of the data flights' controller and a note on its input clamp.
+
+    ``input_clamp=False`` needs the controller-parameter option of that name (the thesis suite's
+    "no controller saturation"); a quadlink without it flies the preset with its clamp, says so in
+    the log and in the data set's metadata."""
+    if cfg.input_clamp:
+        return cfg.preset, "controller input clamp on (the preset's)"
+    import dataclasses
+
+    from quadlink.control import params as cparams
+
+    p = cparams.get_preset(cfg.preset)
+    if dataclasses.is_dataclass(p) and "input_clamp" in {f.name for f in dataclasses.fields(p)}:
+        return dataclasses.replace(p, input_clamp=False), "no controller input clamp (input_clamp = false)"
+    note = "this quadlink's controller parameters have no input_clamp option: flown with the clamp"
+    log.warning("data set %s: %s", cfg.preset, note)
+    return cfg.preset, note
+
+
 def inprocess_flight(spec: FlightSpec, cfg: DataConfig) -> dict[str, np.ndarray]:
-    """One closed-loop in-process ASMC flight (``gains.inprocess.simulate``, CONTROL's harness,
-    the same flight loop as over MAVLink) → per-step channel signals (T, 6) each."""
+    """One closed-loop in-process ASMC flight (``gains.inprocess.simulate``, the same flight loop
+    as over MAVLink) → per-step channel signals (T, 6) each, and ``saturated`` (T,)."""
     from gains.inprocess import simulate
     from quadlink.reference import make_reference
     from sim_vehicle.params import SimConfig
 
-    sim = SimConfig(
-        seed=spec.seed,
-        disturbance=spec.disturbance,
-        disturbance_scale=spec.dist_scale if spec.dist_scale > 0 else 1.0,
-        wind_speed=spec.wind,
-        wind_dir_deg=float(spec.seed % 360),
-        turbulence="moderate" if spec.wind > 0 else "none",
-        gusts=spec.wind > 0,
-        sensor_noise=spec.sensor_noise,
-    )
+    vehicle = None
+    if spec.scenario:
+        from gains.scenarios import get_scenarios
+
+        sc = get_scenarios([spec.scenario])[0]
+        vehicle, sim = sc.vehicle_params(), sc.sim_config(spec.seed)
+    else:
+        sim = SimConfig(
+            seed=spec.seed,
+            disturbance=spec.disturbance,
+            disturbance_scale=spec.dist_scale if spec.dist_scale > 0 else 1.0,
+            wind_speed=spec.wind,
+            wind_dir_deg=float(spec.seed % 360),
+            turbulence="moderate" if spec.wind > 0 else "none",
+            gusts=spec.wind > 0,
+            sensor_noise=spec.sensor_noise,
+        )
+    kw: dict[str, Any] = {"law": cfg.law}
+    if cfg.cmd_filter_wn is not None:
+        kw["cmd_filter_wn"] = cfg.cmd_filter_wn
     rec = simulate(
         "asmc",
         make_reference(spec.traj, **dict(spec.traj_kw)),
+        vehicle_params=vehicle,
         sim_config=sim,
         control_period=1.0 / cfg.rate,
         duration=spec.duration,
-        preset=cfg.preset,
+        preset=controller_params(cfg)[0],
         sensor_noise=spec.sensor_noise,
         seed=spec.seed,
-        controller_kw={"law": cfg.law},
+        controller_kw=kw,
         log_disturbance=False,
     )
-    return {"e": rec.e, "edot": rec.edot, "k": rec.gains, "s": rec.s, "u_l": rec.u_l}
+    return {
+        "e": rec.e,
+        "edot": rec.edot,
+        "k": rec.gains,
+        "s": rec.s,
+        "u_l": rec.u_l,
+        "saturated": rec.saturated,
+    }
 
 
-def _run_flight(args: tuple[FlightSpec, DataConfig]) -> dict[str, np.ndarray]:
+def _run_flight(args: tuple[FlightSpec, DataConfig]) -> tuple[dict[str, np.ndarray], dict[str, float]]:
+    """→ (the finite rows of the channel signals, {"steps", "saturated_fraction"})."""
     spec, cfg = args
-    flight = synthetic_flight if cfg.source == "synthetic" else inprocess_flight
-    out = flight(spec, cfg)
+    if cfg.source == "synthetic":
+        out = synthetic_flight(spec, cfg)
+        sat = np.zeros(len(out["k"]), dtype=bool)
+    else:
+        out = inprocess_flight(spec, cfg)
+        sat = np.asarray(out.pop("saturated"), dtype=bool)
     finite = np.all([np.all(np.isfinite(v), axis=1) for v in out.values()], axis=0)
-    return {k: v[finite] for k, v in out.items()}
+    info = {"steps": float(len(finite)), "saturated_fraction": float(np.mean(sat)) if len(sat) else 0.0}
+    return {k: v[finite] for k, v in out.items()}, info
 
 
-def channel_law(cfg: DataConfig) -> list[dict[str, float]]:
-    """Per channel the adaptive law's parameters (k_min = η, k_max, ζ1, ζ2) of the target."""
+def channel_law(cfg: DataConfig, mean_u_l_sq: list[float] | None = None) -> list[dict[str, float]]:
+    """Per channel the adaptive law's parameters (k_min = η, k_max, ζ1, ζ2) of the target, in the
+    tracking law's form k̄' = −ζ1 k̄ + ζ2|s|, k = k_min + k̄ ≤ k_max.  The thesis law (Eq. 4.71/4.79,
+    k̄' = −ζ1 k̄ + ζ2 ε0 |u_l||s|, k = |u_l| k̄ + η) has that form with ζ2 → ζ2 ε0 u_l² for a slowly
+    varying u_l; ``mean_u_l_sq`` (per channel, from the flights) gives u_l², and it has no ceiling
+    (k_max = inf; the networks clamp at the largest k of their training data)."""
     if cfg.source == "synthetic":
         k_min = [0.2, 0.2, 1.0, 5.0, 5.0, 2.0]
         return [{"k_min": k, "k_max": 10 * k, "zeta1": 1.0, "zeta2": 4.0 * k / 0.2} for k in k_min]
@@ -207,36 +341,60 @@ def channel_law(cfg: DataConfig) -> list[dict[str, float]]:
     p = get_preset(cfg.preset)
     if cfg.law != "tracking":
         t = p.thesis_law
-        return [{"k_min": t.eta, "k_max": float("inf"), "zeta1": t.zeta1, "zeta2": t.zeta2}] * 6
+        ul2 = mean_u_l_sq if mean_u_l_sq is not None else [1.0] * len(CHANNELS)
+        return [
+            {"k_min": t.eta, "k_max": float("inf"), "zeta1": t.zeta1, "zeta2": t.zeta2 * t.eps0 * float(u)}
+            for u in ul2
+        ]
     return [asdict(lp) for lp in p.tracking_law]
 
 
 def generate(cfg: DataConfig, progress: bool = True) -> Dataset:
     """Fly the schedule, pool, subsample, split.  Deterministic for a given cfg (incl. seed)."""
-    if cfg.source not in ("inprocess", "synthetic"):
-        raise ValueError(f"unknown data source {cfg.source!r} (inprocess | synthetic)")
-    if cfg.samples < 20:
-        raise ValueError(f"need at least 20 samples per channel, got {cfg.samples}")
+    return generate_many({"": cfg}, progress)[""]
+
+
+def generate_many(cfgs: dict[str, DataConfig], progress: bool = True) -> dict[str, Dataset]:
+    """:func:`generate` for several configurations, all flights in one pool (``workers`` of the
+    first configuration; longest flights first, so two sets' flights share the cores)."""
     t0 = time.perf_counter()
-    specs = flight_schedule(cfg)
-    bar = Progress("data: flights", len(specs), enabled=progress)
-    parts: list[dict[str, np.ndarray]] = []
-    jobs = [(s, cfg) for s in specs]
-    if cfg.workers > 1 and len(jobs) > 1:
-        with mp.get_context("spawn").Pool(cfg.workers) as pool:
-            for i, r in enumerate(pool.imap(_run_flight, jobs)):
-                parts.append(r)
-                bar.update(i + 1)
-    else:
-        for i, j in enumerate(jobs):
-            parts.append(_run_flight(j))
-            bar.update(i + 1)
-    bar.close()
-    pooled = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    jobs = [(name, spec, cfg) for name, cfg in cfgs.items() for spec in flight_schedule(cfg)]
+    order = sorted(range(len(jobs)), key=lambda i: -(jobs[i][1].duration or 0.0) * jobs[i][2].rate)
+    results: dict[int, tuple[dict[str, np.ndarray], dict[str, float]]] = {}
+    workers = next(iter(cfgs.values())).workers
+    with tqdm(
+        total=len(jobs), desc="data: flights", unit="flight", disable=None if progress else True
+    ) as bar:
+        args = [(jobs[i][1], jobs[i][2]) for i in order]
+        if workers > 1 and len(jobs) > 1:
+            with mp.get_context("spawn").Pool(workers) as pool:
+                for i, r in zip(order, pool.imap(_run_flight, args), strict=True):
+                    results[i] = r
+                    bar.update()
+        else:
+            for i, a in zip(order, args, strict=True):
+                results[i] = _run_flight(a)
+                bar.update()
+    seconds = time.perf_counter() - t0
+    out = {}
+    for name, cfg in cfgs.items():
+        idx = [i for i in range(len(jobs)) if jobs[i][0] == name]
+        out[name] = _assemble(cfg, [jobs[i][1] for i in idx], [results[i] for i in idx], seconds)
+    return out
+
+
+def _assemble(
+    cfg: DataConfig,
+    specs: list[FlightSpec],
+    parts: list[tuple[dict[str, np.ndarray], dict[str, float]]],
+    seconds: float,
+) -> Dataset:
+    pooled = {k: np.concatenate([p[0][k] for p in parts]) for k in parts[0][0]}
     n_avail = len(pooled["k"])
     if n_avail < cfg.samples:
         raise RuntimeError(f"flights produced {n_avail} samples per channel, fewer than {cfg.samples}")
-    law = channel_law(cfg)
+    ul2 = np.mean(pooled["u_l"] ** 2, axis=0)
+    law = channel_law(cfg, ul2.tolist())
     rng = np.random.default_rng(cfg.seed + 1)
     n_tr = int(round(SPLIT[0] * cfg.samples))
     n_va = int(round(SPLIT[1] * cfg.samples))
@@ -255,7 +413,9 @@ def generate(cfg: DataConfig, progress: bool = True) -> Dataset:
             y[n_tr + n_va :],
             law[j]["k_min"],
         )
-    ul2 = np.mean(pooled["u_l"] ** 2, axis=0)
+    steps = sum(p[1]["steps"] for p in parts)
+    sat = sum(p[1]["saturated_fraction"] * p[1]["steps"] for p in parts) / max(steps, 1.0)
+    clamp = controller_params(cfg)[1] if cfg.source == "inprocess" else "synthetic data"
     meta = {
         "config": asdict(cfg),
         "flights": [asdict(s) for s in specs],
@@ -264,9 +424,13 @@ def generate(cfg: DataConfig, progress: bool = True) -> Dataset:
         "law": law,
         "mean_u_l_sq": ul2.tolist(),
         "mean_abs_s": np.mean(np.abs(pooled["s"]), axis=0).tolist(),
-        "seconds": time.perf_counter() - t0,
+        "input_clamp": clamp,
+        "saturated_fraction": float(sat),
+        "seconds": seconds,
         "summary": f"{cfg.samples} samples/channel from {len(specs)} {cfg.source} ASMC flights "
-        f"(preset {cfg.preset}, law {cfg.law}, seed {cfg.seed}), split 70/15/15",
+        f"(preset {cfg.preset}, law {cfg.law}, {cfg.rate:g} Hz"
+        + (f", scenario {cfg.scenario}" if cfg.scenario else "")
+        + f", seed {cfg.seed}), split 70/15/15",
     }
     return Dataset(channels, meta)
 

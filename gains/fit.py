@@ -7,8 +7,6 @@ errors in the gain's own units after the flight-side clamp, i.e. on exactly what
 
 from __future__ import annotations
 
-import sys
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -122,29 +120,3 @@ class ValidationStop:
             return True, False
         self.fails += 1
         return False, self.fails >= self.max_fail
-
-
-class Progress:
-    """A one-line progress display on stderr (tqdm is not required)."""
-
-    def __init__(self, label: str, total: int, enabled: bool = True, every: float = 1.0) -> None:
-        self.label, self.total, self.enabled, self.every = label, total, enabled, every
-        self.t0 = time.perf_counter()
-        self.last = 0.0
-
-    def update(self, n: int, info: str = "", force: bool = False) -> None:
-        if not self.enabled:
-            return
-        now = time.perf_counter()
-        if not force and now - self.last < self.every and n < self.total:
-            return
-        self.last = now
-        pct = 100.0 * n / max(self.total, 1)
-        sys.stderr.write(f"\r{self.label}: {n}/{self.total} ({pct:5.1f}%) {now - self.t0:6.1f}s {info}   ")
-        sys.stderr.flush()
-
-    def close(self, info: str = "") -> None:
-        if self.enabled:
-            self.update(self.total if not info else self.total, info, force=True)
-            sys.stderr.write("\n")
-            sys.stderr.flush()

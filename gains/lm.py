@@ -1,24 +1,35 @@
-"""ALMSMC trainer: 2-16-1 tanh network, Levenberg–Marquardt written on torch (thesis 5.2, 5.4).
+"""ALMSMC trainer: 2-16-1 tanh networks, Levenberg–Marquardt written on torch (thesis 5.2, 5.4).
+
+Like :mod:`gains.bp`, one trainer for C networks at once (batched over a leading dimension: one
+pass over the data accumulates the normal equations of all six channels, one batched solve serves
+them all); each network keeps its own θ, μ and stopping state.  One network is C = 1
+(:func:`train_lm`).
 
 Each epoch (Eq. 5.3-5.26, with e = d − o, Eq. 5.4, and J = ∂e/∂θ, Eq. 5.18):
 
-    JᵀJ and Jᵀe accumulated over the training split in chunks (float64, analytic Jacobian of the
+    JᵀJ and Jᵀe accumulated over the training split in chunks (analytic Jacobian of the
     one-hidden-layer net), then, as MATLAB ``trainlm``:
-    repeat:  Δθ = −(JᵀJ + μI)⁻¹ Jᵀe                   (Eq. 5.26, Cholesky/solve in float64)
+    repeat:  Δθ = −(JᵀJ + μI)⁻¹ Jᵀe                   (Eq. 5.26, solve in float64)
              if E(θ + Δθ) < E(θ):  accept, μ ← μ·μ_dec, next epoch
              else                  μ ← μ·μ_inc;  give up (stop training) when μ > μ_max
 
 μ starts at 0.01, μ_dec = 0.1, μ_inc = 10, μ_max = 1e10; at most 1000 epochs; stops when the
 gradient norm of the mean squared error (normalised units) is below 1e-6, or after 6 consecutive
 epochs without a better validation error (``max_fail``); the best-validation weights are returned.
+
 The Jacobian is analytic: for o = W₂ tanh(W₁x + b₁) + b₂ and a = W₂ ⊙ (1 − h²),
-∂o/∂W₁ = a xᵀ, ∂o/∂b₁ = a, ∂o/∂W₂ = h, ∂o/∂b₂ = 1 (and J = −∂o/∂θ).  Memory is O(chunk × 65).
+∂o/∂W₁ = a xᵀ, ∂o/∂b₁ = a, ∂o/∂W₂ = h, ∂o/∂b₂ = 1 (and J = −∂o/∂θ).  Memory is O(C × chunk × 65).
+Precision: θ, e, Jᵀe, E and the solve in float64; the product JᵀJ (the only O(N·P²) work) in
+float32 blocks summed in float64 (``jtj_dtype``; the fit is unchanged against float64,
+docs/gains.md).  A step is accepted on the float64 E, so a rounding error in JᵀJ can only cost a
+retry with a larger μ, never a worse fit.
 """
 
 from __future__ import annotations
 
+import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,11 +38,14 @@ import torch
 from gains.bp import init_mlp
 from gains.fit import TrainLog, ValidationStop
 
+log = logging.getLogger(__name__)
+
 
 @dataclass(frozen=True)
 class LMConfig:
     """hidden: hidden units; mu: initial μ; mu_dec, mu_inc, mu_max: trainlm's adaptation;
-    max_epochs; min_grad; max_fail; chunk: rows per Jacobian block."""
+    max_epochs; min_grad; max_fail; chunk: rows per Jacobian block; jtj_dtype: "float32" |
+    "float64" for the JᵀJ product."""
 
     hidden: int = 16
     mu: float = 0.01
@@ -41,70 +55,244 @@ class LMConfig:
     max_epochs: int = 1000
     min_grad: float = 1e-6
     max_fail: int = 6
-    chunk: int = 65536
+    chunk: int = 32768
+    jtj_dtype: str = "float32"
+
+    def __post_init__(self) -> None:
+        if self.jtj_dtype not in ("float32", "float64"):
+            raise ValueError(f"jtj_dtype must be float32 or float64, got {self.jtj_dtype!r}")
+        if self.hidden < 1 or self.max_epochs < 1 or self.max_fail < 1 or self.chunk < 1:
+            raise ValueError("LM hidden, max_epochs, max_fail and chunk must be >= 1")
+        if not (0 < self.mu <= self.mu_max and 0 < self.mu_dec < 1 < self.mu_inc):
+            raise ValueError("LM needs 0 < mu <= mu_max and 0 < mu_dec < 1 < mu_inc")
+
+
+def n_params(H: int) -> int:
+    return 4 * H + 1
 
 
 def _unpack(theta: torch.Tensor, H: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    W1 = theta[: 2 * H].reshape(H, 2)
-    b1 = theta[2 * H : 3 * H]
-    W2 = theta[3 * H : 4 * H]
-    b2 = theta[4 * H]
-    return W1, b1, W2, b2
+    """θ (C, P) → W1 (C, H, 2), b1 (C, H), W2 (C, H), b2 (C,)."""
+    C = theta.shape[0]
+    return (
+        theta[:, : 2 * H].reshape(C, H, 2),
+        theta[:, 2 * H : 3 * H],
+        theta[:, 3 * H : 4 * H],
+        theta[:, 4 * H],
+    )
 
 
-def _forward(theta: torch.Tensor, x: torch.Tensor, H: int) -> torch.Tensor:
+def _hidden(theta: torch.Tensor, x: torch.Tensor, H: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """x (C, m, 2) → (h (C, m, H), o (C, m))."""
     W1, b1, W2, b2 = _unpack(theta, H)
-    return torch.tanh(x @ W1.T + b1) @ W2 + b2
+    h = torch.tanh(torch.baddbmm(b1[:, None, :], x, W1.transpose(1, 2)))
+    return h, torch.bmm(h, W2[..., None])[..., 0] + b2[:, None]
 
 
-def _sse(theta: torch.Tensor, x: torch.Tensor, y: torch.Tensor, H: int, chunk: int) -> float:
-    total = 0.0
-    for i in range(0, len(x), chunk):
-        e = y[i : i + chunk] - _forward(theta, x[i : i + chunk], H)
-        total += float(e @ e)
-    return 0.5 * total  # Eq. 5.3
+def forward(theta: torch.Tensor, x: torch.Tensor, H: int) -> torch.Tensor:
+    """Network outputs o (C, m) for θ (C, P), x (C, m, 2)."""
+    return _hidden(theta, x, H)[1]
 
 
-def _jacobian_block(theta: torch.Tensor, x: torch.Tensor, H: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """→ (J = ∂e/∂θ (N, P), network output o (N,)) for the rows x (analytic, see module doc)."""
-    W1, b1, W2, b2 = _unpack(theta, H)
-    h = torch.tanh(x @ W1.T + b1)
-    a = (1.0 - h * h) * W2
-    dW1 = (a[:, :, None] * x[:, None, :]).reshape(len(x), 2 * H)
-    do = torch.cat([dW1, a, h, torch.ones(len(x), 1, dtype=x.dtype)], 1)
-    return -do, h @ W2 + b2
+def _sse(theta: torch.Tensor, x: torch.Tensor, y: torch.Tensor, H: int, chunk: int) -> torch.Tensor:
+    """Eq. 5.3 E = ½ Σ e² per network (C,), float64."""
+    total = torch.zeros(theta.shape[0], dtype=torch.float64)
+    for i in range(0, x.shape[1], chunk):
+        e = y[:, i : i + chunk] - forward(theta, x[:, i : i + chunk], H)
+        total += (e * e).sum(1)
+    return 0.5 * total
+
+
+def jacobian(theta: torch.Tensor, x: torch.Tensor, H: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """→ (J = ∂e/∂θ (C, m, P), network output o (C, m)) for the rows x (C, m, 2) (analytic)."""
+    W2 = _unpack(theta, H)[2]
+    h, o = _hidden(theta, x, H)
+    a = (1.0 - h * h) * W2[:, None, :]
+    C, m = x.shape[:2]
+    dW1 = (a[..., :, None] * x[..., None, :]).reshape(C, m, 2 * H)
+    do = torch.cat([dW1, a, h, torch.ones(C, m, 1, dtype=x.dtype)], 2)
+    return -do, o
+
+
+#: Column order of the Jacobian blocks in :func:`normal_equations`: [a·x₀ (H), a·x₁ (H), a (H), h (H), 1];
+#: θ orders W₁ row by row (W₁[i, k] at 2i + k), so the W₁ columns are interleaved back at the end.
+def _block_order(H: int) -> torch.Tensor:
+    w1 = torch.arange(2 * H).reshape(H, 2).T.reshape(-1)  # block column j ↔ θ index w1[j]
+    return torch.cat([w1, torch.arange(2 * H, 4 * H + 1)])
 
 
 def normal_equations(
-    theta: torch.Tensor, x: torch.Tensor, y: torch.Tensor, H: int, chunk: int
-) -> tuple[torch.Tensor, torch.Tensor, float]:
-    """→ (JᵀJ (P, P), Jᵀe (P,), SSE) with J = ∂e/∂θ (Eq. 5.18), accumulated in chunks (float64)."""
-    P = theta.numel()
-    JtJ = torch.zeros(P, P, dtype=torch.float64)
-    Jte = torch.zeros(P, dtype=torch.float64)
-    sse = 0.0
-    for i in range(0, len(x), chunk):
-        J, o = _jacobian_block(theta, x[i : i + chunk], H)
-        e = y[i : i + chunk] - o  # Eq. 5.4
-        JtJ.addmm_(J.T, J)  # Eq. 5.23 (Gauss-Newton Hessian)
-        Jte.addmv_(J.T, e)  # Eq. 5.20
-        sse += 0.5 * float(e @ e)
+    theta: torch.Tensor,
+    x: torch.Tensor,
+    y: torch.Tensor,
+    H: int,
+    chunk: int,
+    jtj_dtype: torch.dtype = torch.float64,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """→ (JᵀJ (C, P, P), Jᵀe (C, P), E (C,)) with J = ∂e/∂θ (Eq. 5.18), accumulated in chunks.
+
+    Per chunk one buffer [∂o/∂θ | e] (= [−J | e]) in ``jtj_dtype`` and one batched product of it
+    with itself gives JᵀJ (Eq. 5.23) and Jᵀe (Eq. 5.20) together; the forward pass, e, E and the
+    sums over chunks are float64."""
+    C, P = theta.shape
+    w2 = _unpack(theta, H)[2][:, None, :].to(jtj_dtype)
+    G = torch.zeros(C, P + 1, P + 1, dtype=torch.float64)
+    sse = torch.zeros(C, dtype=torch.float64)
+    buf: torch.Tensor | None = None
+    for i in range(0, x.shape[1], chunk):
+        xb = x[:, i : i + chunk]
+        m = xb.shape[1]
+        h, o = _hidden(theta, xb, H)
+        e = y[:, i : i + chunk] - o  # Eq. 5.4
+        sse += 0.5 * (e * e).sum(1)
+        if buf is None or buf.shape[1] != m:
+            buf = torch.empty(C, m, P + 1, dtype=jtj_dtype)
+            buf[..., 4 * H] = 1.0  # ∂o/∂b2
+        hb, ab = buf[..., 3 * H : 4 * H], buf[..., 2 * H : 3 * H]
+        hb.copy_(h)  # ∂o/∂W2 = h
+        torch.mul(hb, hb, out=ab)
+        ab.mul_(w2).neg_().add_(w2)  # ∂o/∂b1 = a = W2 ⊙ (1 − h²)
+        xl = xb.to(jtj_dtype)
+        torch.mul(ab, xl[..., 0:1], out=buf[..., 0:H])  # ∂o/∂W1[:, 0] = a x₀
+        torch.mul(ab, xl[..., 1:2], out=buf[..., H : 2 * H])  # ∂o/∂W1[:, 1] = a x₁
+        buf[..., P] = e
+        G += torch.bmm(buf.transpose(1, 2), buf).double()
+    order = _block_order(H)
+    inv = torch.empty_like(order)
+    inv[order] = torch.arange(P)
+    JtJ = G[:, :P, :P][:, inv][:, :, inv]  # J = −∂o/∂θ: the sign cancels in JᵀJ
+    Jte = -G[:, :P, P][:, inv]
     return JtJ, Jte, sse
 
 
-def jacobian(theta: torch.Tensor, x: torch.Tensor, H: int) -> torch.Tensor:
-    """Full J = ∂e/∂θ (N, P) for small N (tests compare it with torch.func.jacrev)."""
-    return _jacobian_block(theta, x, H)[0]
-
-
 def theta_to_layers(theta: np.ndarray, H: int) -> list[np.ndarray]:
-    """Flat θ → [W0 (H, 2), b0 (H,), W1 (1, H), b1 (1,)] as in networks.MLP."""
+    """Flat θ (P,) → [W0 (H, 2), b0 (H,), W1 (1, H), b1 (1,)] as in networks.MLP."""
     return [
         theta[: 2 * H].reshape(H, 2).copy(),
         theta[2 * H : 3 * H].copy(),
         theta[3 * H : 4 * H].reshape(1, H).copy(),
         theta[4 * H : 4 * H + 1].copy(),
     ]
+
+
+def initial_theta(H: int, seed: int) -> torch.Tensor:
+    W1, b1, W2, b2 = init_mlp((2, H, 1), seed, torch.float64)
+    return torch.cat([W1.reshape(-1), b1, W2.reshape(-1), b2])
+
+
+EpochCallback = Callable[[int, np.ndarray, np.ndarray], None]
+
+
+def train_lm_batched(
+    X: Sequence[np.ndarray],
+    y: Sequence[np.ndarray],
+    Xv: Sequence[np.ndarray],
+    yv: Sequence[np.ndarray],
+    cfg: LMConfig,
+    seeds: Sequence[int],
+    on_epoch: EpochCallback | None = None,
+) -> list[tuple[list[np.ndarray], TrainLog]]:
+    """Train C networks on normalised data (same N for all) → per network (layers, log)."""
+    t0 = time.perf_counter()
+    H = cfg.hidden
+    C = len(seeds)
+    if not (len(X) == len(y) == len(Xv) == len(yv) == C) or C == 0:
+        raise ValueError("need one training and one validation split per seed")
+    f64 = torch.float64
+    jtj_dtype = torch.float32 if cfg.jtj_dtype == "float32" else f64
+    xa = torch.as_tensor(np.stack(X), dtype=f64)
+    ya = torch.as_tensor(np.stack(y), dtype=f64)
+    xva = torch.as_tensor(np.stack(Xv), dtype=f64)
+    yva = torch.as_tensor(np.stack(yv), dtype=f64)
+    n = xa.shape[1]
+    if n == 0 or xva.shape[1] == 0:
+        raise ValueError("empty training or validation split")
+    theta = torch.stack([initial_theta(H, int(s)) for s in seeds])
+    eye = torch.eye(theta.shape[1], dtype=f64)
+    mu = np.full(C, cfg.mu)
+    stops = [ValidationStop(cfg.max_fail) for _ in seeds]
+    logs = [TrainLog(extra={"mu0": cfg.mu, "jtj_dtype": cfg.jtj_dtype}) for _ in seeds]
+    best = [theta[c].clone() for c in range(C)]
+    gnorm = np.full(C, np.nan)
+    solves = np.zeros(C, dtype=int)
+    active = list(range(C))  # row r of theta/xa/... is network active[r]
+    with torch.no_grad():
+        for epoch in range(1, cfg.max_epochs + 1):
+            JtJ, Jte, sse = normal_equations(theta, xa, ya, H, cfg.chunk, jtj_dtype)
+            g = torch.linalg.norm(2.0 * Jte / n, dim=1).numpy()  # ∇ of the MSE (Eq. 5.19/5.20)
+            reason = ["" for _ in active]
+            for r, c in enumerate(active):
+                gnorm[c] = g[r]
+                if g[r] < cfg.min_grad:
+                    reason[r] = "min_grad"
+            pending = [r for r in range(len(active)) if not reason[r]]
+            accepted = np.zeros(len(active), dtype=bool)
+            sse_now = sse.clone()
+            while pending:
+                idx = torch.as_tensor(pending, dtype=torch.long)
+                mus = torch.as_tensor(mu[[active[r] for r in pending]], dtype=f64)
+                step = -torch.linalg.solve(JtJ[idx] + mus[:, None, None] * eye, Jte[idx])  # Eq. 5.26
+                trial = theta.clone()
+                trial[idx] = theta[idx] + step
+                sse2 = _sse(trial, xa, ya, H, cfg.chunk)  # rows not pending: unchanged θ
+                still: list[int] = []
+                for r in pending:
+                    c = active[r]
+                    solves[c] += 1
+                    if sse2[r] < sse_now[r]:
+                        theta[r] = trial[r]
+                        sse_now[r] = sse2[r]
+                        accepted[r] = True
+                        mu[c] *= cfg.mu_dec
+                    else:
+                        mu[c] *= cfg.mu_inc
+                        if mu[c] > cfg.mu_max:
+                            reason[r] = "mu_max"
+                        else:
+                            still.append(r)
+                pending = still
+            val = (2.0 * _sse(theta, xva, yva, H, cfg.chunk) / xva.shape[1]).numpy()  # MSE
+            tr = np.full(C, np.nan)
+            va = np.full(C, np.nan)
+            for r, c in enumerate(active):
+                if not accepted[r]:  # stopped before or instead of a step: nothing new to log
+                    continue
+                lg = logs[c]
+                lg.epochs = epoch
+                lg.history_train.append(float(2.0 * sse_now[r] / n))
+                lg.history_val.append(float(val[r]))
+                tr[c], va[c] = lg.history_train[-1], val[r]
+                improved, fail = stops[c].step(float(val[r]), epoch)
+                if improved:
+                    best[c] = theta[r].clone()
+                if fail:
+                    reason[r] = "max_fail"
+            if on_epoch is not None:
+                on_epoch(epoch, tr, va)
+            done = [r for r in range(len(active)) if reason[r]]
+            for r in done:
+                logs[active[r]].stop_reason = reason[r]
+            if done:
+                keep = [r for r in range(len(active)) if not reason[r]]
+                active = [active[r] for r in keep]
+                if not active:
+                    break
+                idx = torch.as_tensor(keep, dtype=torch.long)
+                theta, xa, ya, xva, yva = (t.index_select(0, idx) for t in (theta, xa, ya, xva, yva))
+    seconds = time.perf_counter() - t0
+    out = []
+    for c, lg in enumerate(logs):
+        lg.stop_reason = lg.stop_reason or "max_epochs"
+        lg.seconds = seconds  # the networks share the wall time
+        lg.extra.update(
+            best_epoch=stops[c].best_epoch,
+            final_mu=float(mu[c]),
+            final_grad_norm=float(gnorm[c]),
+            solves=int(solves[c]),
+        )
+        out.append((theta_to_layers(best[c].numpy(), H), lg))
+    log.debug("lm: %d networks in %.1f s", C, seconds)
+    return out
 
 
 def train_lm(
@@ -116,61 +304,6 @@ def train_lm(
     seed: int,
     on_epoch: Callable[[int, float, float], None] | None = None,
 ) -> tuple[list[np.ndarray], TrainLog]:
-    """Train on normalised data; → (layers [W0, b0, W1, b1] float64, log)."""
-    t0 = time.perf_counter()
-    H = cfg.hidden
-    dt = torch.float64
-    x, y = torch.as_tensor(Xtr, dtype=dt), torch.as_tensor(ytr, dtype=dt)
-    xv, yv = torch.as_tensor(Xva, dtype=dt), torch.as_tensor(yva, dtype=dt)
-    W1, b1, W2, b2 = init_mlp((2, H, 1), seed, dt)
-    theta = torch.cat([W1.reshape(-1), b1, W2.reshape(-1), b2])
-    P = theta.numel()
-    eye = torch.eye(P, dtype=dt)
-    mu = cfg.mu
-    n = len(x)
-    stop = ValidationStop(cfg.max_fail)
-    best = theta.clone()
-    log = TrainLog(extra={"mu0": cfg.mu})
-    reason = "max_epochs"
-    gnorm = float("nan")
-    n_solves = 0
-    for epoch in range(1, cfg.max_epochs + 1):
-        JtJ, Jte, sse = normal_equations(theta, x, y, H, cfg.chunk)
-        gnorm = float(torch.linalg.norm(2.0 * Jte / n))  # ∇ of the MSE (Eq. 5.19/5.20)
-        if gnorm < cfg.min_grad:
-            reason = "min_grad"
-            break
-        accepted = False
-        while mu <= cfg.mu_max:
-            step = -torch.linalg.solve(JtJ + mu * eye, Jte)  # Eq. 5.26
-            n_solves += 1
-            trial = theta + step
-            sse2 = _sse(trial, x, y, H, cfg.chunk)
-            if sse2 < sse:
-                theta, accepted = trial, True
-                mu *= cfg.mu_dec
-                sse = sse2
-                break
-            mu *= cfg.mu_inc
-        if not accepted:
-            reason = "mu_max"
-            break
-        train_mse = 2.0 * sse / n
-        with torch.no_grad():
-            ev = yv - _forward(theta, xv, H)
-            val_mse = float(ev @ ev) / max(len(yv), 1)
-        log.history_train.append(train_mse)
-        log.history_val.append(val_mse)
-        log.epochs = epoch
-        improved, done = stop.step(val_mse, epoch)
-        if improved:
-            best = theta.clone()
-        if on_epoch is not None:
-            on_epoch(epoch, train_mse, val_mse)
-        if done:
-            reason = "max_fail"
-            break
-    log.stop_reason = reason
-    log.seconds = time.perf_counter() - t0
-    log.extra.update(best_epoch=stop.best_epoch, final_mu=mu, final_grad_norm=gnorm, solves=n_solves)
-    return theta_to_layers(best.numpy(), H), log
+    """One network: :func:`train_lm_batched` with C = 1 (the same code path)."""
+    cb = None if on_epoch is None else (lambda e, tr, va: on_epoch(e, float(tr[0]), float(va[0])))
+    return train_lm_batched([Xtr], [ytr], [Xva], [yva], cfg, [seed], cb)[0]

@@ -110,11 +110,12 @@ def online_warm_start(
     grid (G, 2): normalised points covering the training region; k_target (G,): the offline
     network's k there.  The online gain starts from, and leaks back to, this ŵ₀.
     """
-    d2 = np.sum((grid[:, None, :] - centres[None, :, :]) ** 2, axis=-1)
-    A = np.exp(-0.5 * d2 / (width * width))
-    b = np.asarray(k_target, dtype=float) - eta
-    L = float(np.linalg.norm(A, 2) ** 2)
-    w = np.clip(np.linalg.lstsq(A, b, rcond=None)[0], 0.0, w_max)
+    torch.set_num_threads(1)  # a 144 × 144 problem: threads only contend
+    A = torch.exp(-0.5 * torch.cdist(torch.as_tensor(grid), torch.as_tensor(centres)) ** 2 / (width * width))
+    b = torch.as_tensor(k_target, dtype=torch.float64) - eta
+    Q, r = A.T @ A, A.T @ b  # ∇ ½‖Aŵ − b‖² = Qŵ − r: the iteration works on M × M, not G × M
+    L = float(torch.linalg.eigvalsh(Q)[-1])
+    w = torch.clamp(torch.linalg.lstsq(A, b[:, None]).solution[:, 0], 0.0, w_max)
     for _ in range(iters):
-        w = np.clip(w - (A.T @ (A @ w - b)) / L, 0.0, w_max)
-    return w
+        w = torch.clamp(w - (Q @ w - r) / L, 0.0, w_max)
+    return w.numpy()

@@ -1,22 +1,32 @@
-"""``quadlink train``: regenerate the data set and train/export the network gains (thesis Fig. 1.2).
+"""``quadlink train``: fly the data and train/export the network gains of both weight sets (thesis Fig. 1.2).
 
-    quadlink train --method bp|lm|rbf|all [--samples N] [--seed S] [--out DIR] [--quick]
-                   [--data FILE] [--source inprocess|synthetic] [--workers W]
-                   [--bp-optimizer sgd|gd|adam] [--bp-batch B]
-                   [--nmse-threshold X] [--max-attempts A] [--no-progress]
+    quadlink train [--set digital|thesis|all] [--method bp|lm|rbf|all] [--samples N] [--seed S]
+                   [--out DIR] [--data FILE] [--data-out FILE] [--quick] [--epochs E]
+                   [--workers W] [--bp-optimizer sgd|gd] [--bp-batch B]
+                   [--nmse-threshold X] [--max-attempts A] [--source inprocess|synthetic]
+                   [--flight-duration S] [--no-progress]
 
-For each method and channel: train, measure MSE/RMSE/NMSE on train/val/test (in k units, after the
-flight clamp); if the validation NMSE misses the threshold, retrain with a new initialisation up to
-``--max-attempts`` (RBF least squares is deterministic: one attempt), keep the best by validation
-error and say so.  Writes ``{out}/{bp,lm,rbf}.npz``, ``check_split.npz``, ``report.json``,
-``report.md``; the data set goes to ``--data-out`` (default ``gains/data/dataset.npz``, not
-shipped) unless ``--data`` names one to reuse.
+One command does everything for the chosen sets (default both): fly each set's data
+(``gains.dataset.SETS``; all flights of all sets in one pool of ``--workers`` processes), then
+train every (set, method) as one job — the six channels of a job as one batched model — on the
+same pool, longest jobs first.  Per channel: train, measure MSE/RMSE/NMSE on train/val/test (in k
+units, after the flight clamp); channels whose validation NMSE misses the threshold are retrained
+together with new initialisations, up to ``--max-attempts`` (RBF least squares is deterministic:
+one attempt); the best attempt by validation error is kept and the report says so.
+
+Writes per set ``{out}/{set}/{bp,lm,rbf}.npz``, ``check_split.npz``, ``report.json``, ``report.md``
+(default ``out`` = ``quadlink/control/weights``); the data sets go to ``gains/data/{set}.npz`` (not
+shipped) unless ``--data`` names one to reuse.  Prints its wall time.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
+import json
+import logging
 import multiprocessing as mp
+import os
 import shlex
 import sys
 import time
@@ -30,8 +40,12 @@ from gains import dataset as ds_mod
 from gains.fit import ChannelData, Normalisation, binned_floor, fit_normalisation, metrics, normalised
 from quadlink.control.networks import CHANNELS, MLP, RBF, NetworkGain
 
-DEFAULT_OUT = Path(__file__).resolve().parent / "weights"
-DEFAULT_DATA = Path(__file__).resolve().parent / "data" / "dataset.npz"  # not shipped (gains/data/.gitignore)
+log = logging.getLogger(__name__)
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_OUT = ROOT / "quadlink" / "control" / "weights"
+DATA_DIR = Path(__file__).resolve().parent / "data"  # not shipped (gains/data/.gitignore)
+METHOD_ORDER = ("bp", "lm", "rbf")
 DESCRIPTIONS = {
     "bp": "ABPSMC, 2-16-16-1 tanh, backpropagation gradient descent (Eq. 5.6)",
     "lm": "ALMSMC, 2-16-1 tanh, Levenberg-Marquardt (Eq. 5.26)",
@@ -39,49 +53,62 @@ DESCRIPTIONS = {
 }
 CHECK_N = 1000  # samples per channel in the shipped check split
 BP_OPTIMIZER_NOTES = {
-    "sgd": lambda b: f"plain mini-batch SGD, lr 0.001, batch {b}, shuffled each epoch, no momentum",
-    "gd": lambda b: "plain full-batch gradient descent, lr 0.001 (one step per epoch)",
-    "adam": lambda b: f"Adam, lr 0.001, batch {b} (variant, not the thesis's optimizer)",
+    "sgd": lambda b: (
+        f"mini-batch gradient descent (Eq. 5.6 on Eq. 5.3's sum over each batch of {b} "
+        "patterns), lr 0.001 per pattern, shuffled each epoch, no momentum"
+    ),
+    "gd": lambda b: "full-batch gradient descent on the mean squared error, lr 0.001 (MATLAB traingd)",
 }
+#: Relative cost of one job per method (orders the job queue: longest first).
+_COST = {"lm": 3.0, "bp": 2.0, "rbf": 1.0}
 
 
 class UsageError(ValueError):
     """A bad command-line value: reported as one line, exit code 2."""
 
 
+def data_path(set_name: str) -> Path:
+    """Where ``quadlink train`` saves (and ``gains.experiments`` read) a set's data."""
+    return DATA_DIR / f"{set_name}.npz"
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="quadlink train", description=__doc__.split("\n")[0])
-    p.add_argument("--method", choices=("bp", "lm", "rbf", "all"), default="all")
+    p.add_argument("--set", choices=(*ds_mod.SETS, "all"), default="all", help="weight set (default all)")
+    p.add_argument("--method", choices=(*METHOD_ORDER, "all"), default="all")
     p.add_argument("--samples", type=int, default=None, help="samples per channel (default 1000000)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
         "--out",
         type=Path,
         default=None,
-        help="weights/report directory (default gains/weights; --quick: gains/data/quick)",
+        help="root of the weights directories {out}/{set} (default quadlink/control/weights; "
+        "--quick: gains/data/quick)",
     )
-    p.add_argument("--data", type=Path, default=None, help="reuse this dataset .npz instead of flying")
-    p.add_argument("--data-out", type=Path, default=None, help="where a generated dataset is saved")
+    p.add_argument("--data", type=Path, default=None, help="reuse this data set .npz (one --set only)")
+    p.add_argument(
+        "--data-out", type=Path, default=None, help="where a generated data set is saved (one set)"
+    )
     p.add_argument("--source", choices=("inprocess", "synthetic"), default="inprocess")
     p.add_argument("--quick", action="store_true", help="small run: 20000 samples, 100 epochs")
     p.add_argument("--epochs", type=int, default=None, help="max epochs (default 1000; --quick 100)")
-    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--workers", type=int, default=2, help="processes for flights and training (default 2)")
     p.add_argument(
         "--bp-optimizer",
-        choices=("sgd", "gd", "adam"),
+        choices=("sgd", "gd"),
         default="sgd",
-        help="sgd: plain mini-batch SGD (default, thesis); gd: full batch; adam: variant",
+        help="sgd: mini-batch gradient descent (default, thesis Eq. 5.3/5.6); gd: full batch (evidence)",
     )
-    p.add_argument("--bp-batch", type=int, default=32, help="BP mini-batch size for sgd/adam (default 32)")
+    p.add_argument("--bp-batch", type=int, default=None, help="BP mini-batch size (default 256)")
     p.add_argument("--nmse-threshold", type=float, default=0.5)
     p.add_argument("--max-attempts", type=int, default=3)
-    p.add_argument("--flight-duration", type=float, default=None, help="seconds per data flight")
+    p.add_argument("--flight-duration", type=float, default=None, help="seconds per data flight (cap)")
     p.add_argument("--no-progress", action="store_true")
     return p
 
 
 # ----------------------------------------------------------------------------------------------
-# one channel
+# one job: one method on the six channels of one set (runs in a worker)
 
 
 def _predictor(kind: str, net: Any, norm: Normalisation) -> NetworkGain:
@@ -92,84 +119,150 @@ def _predictor(kind: str, net: Any, norm: Normalisation) -> NetworkGain:
     return NetworkGain(model, norm)
 
 
-def _epoch_printer(method: str, channel: str, opts: dict[str, Any]) -> Any:
-    """A progress line on stderr every 10 epochs (workers print independently), or None."""
-    if not opts.get("progress", False):
-        return None
-
-    def show(epoch: int, train_mse: float, val_mse: float) -> None:
-        if epoch % 10 == 0:
-            print(
-                f"    {method} {channel:>5}: epoch {epoch}, normalised MSE train {train_mse:.4g} "
-                f"val {val_mse:.4g}",
-                file=sys.stderr,
-                flush=True,
-            )
-
-    return show
+def _slot() -> int:
+    """tqdm line of this process: 0 in the main process, the pool worker's number in a worker."""
+    ident = getattr(mp.current_process(), "_identity", ())
+    return int(ident[0]) if ident else 0
 
 
-def train_channel(job: tuple[str, ChannelData, dict[str, Any]]) -> dict[str, Any]:
-    """Train one method on one channel with the retrain loop → result dict (runs in a worker)."""
+def _epoch_bar(desc: str, total: int, n: int, enabled: bool) -> tuple[Any, Any]:
+    """A tqdm bar over epochs and the trainers' ``on_epoch`` callback feeding it."""
+    from tqdm import tqdm
+
+    bar = tqdm(
+        total=total, desc=desc, unit="epoch", position=_slot(), leave=False, disable=None if enabled else True
+    )
+
+    def on_epoch(epoch: int, tr: np.ndarray, va: np.ndarray) -> None:
+        live = np.isfinite(va)
+        bar.update(epoch - bar.n)
+        if live.any():
+            bar.set_postfix_str(f"{int(live.sum())}/{n} training, val MSE {np.nanmax(va):.3g}", refresh=False)
+
+    return bar, on_epoch
+
+
+def train_job(job: tuple[str, str, str, dict[str, Any]]) -> dict[str, Any]:
+    """Train ``method`` on all six channels of the data set at ``path`` with the retrain loop →
+    {"set", "method", "results": [{channel, net, norm, row}], "seconds"}."""
     import torch
 
     torch.set_num_threads(1)
-    method, cd, opts = job
-    norm = fit_normalisation(cd)
-    Xtr, ytr = normalised(cd, norm, "train")
-    Xva, yva = normalised(cd, norm, "val")
-    attempts = 1 if method == "rbf" else max(1, opts["max_attempts"])
-    best: dict[str, Any] | None = None
-    tried = 0
-    for attempt in range(attempts):
-        tried += 1
-        seed = opts["seed"] * 1000 + CHANNELS.index(cd.channel) * 10 + attempt
-        if method == "bp":
-            from gains.bp import BPConfig, train_bp
-
-            cfg = BPConfig(
-                max_epochs=opts["epochs"], optimizer=opts["bp_optimizer"], batch_size=opts["bp_batch"]
-            )
-            net, log = train_bp(
-                Xtr, ytr, Xva, yva, cfg, seed, on_epoch=_epoch_printer(method, cd.channel, opts)
-            )
-        elif method == "lm":
-            from gains.lm import LMConfig, train_lm
-
-            lm_cfg = LMConfig(max_epochs=opts["epochs"])
-            net, log = train_lm(
-                Xtr, ytr, Xva, yva, lm_cfg, seed, on_epoch=_epoch_printer(method, cd.channel, opts)
-            )
-        else:
+    set_name, method, path, opts = job
+    t0 = time.perf_counter()
+    data = ds_mod.load(Path(path))
+    chans = [data.channels[ch] for ch in CHANNELS]
+    norms = [fit_normalisation(cd) for cd in chans]
+    tr = [normalised(cd, nm, "train") for cd, nm in zip(chans, norms, strict=True)]
+    va = [normalised(cd, nm, "val") for cd, nm in zip(chans, norms, strict=True)]
+    kind = "rbf" if method == "rbf" else "mlp"
+    best: list[dict[str, Any] | None] = [None] * len(chans)
+    attempts = [0] * len(chans)
+    pending = list(range(len(chans)))
+    max_attempts = 1 if method == "rbf" else max(1, opts["max_attempts"])
+    for attempt in range(max_attempts):
+        seeds = [opts["seed"] * 1000 + c * 10 + attempt for c in pending]
+        if method == "rbf":
             from gains.rbf import RBFConfig, train_rbf
 
-            net, log = train_rbf(Xtr, ytr, Xva, yva, RBFConfig())
-        m = metrics(_predictor("rbf" if method == "rbf" else "mlp", net, norm).evaluate_x, cd)
-        res = {"net": net, "norm": norm, "log": log, "metrics": m, "seed": seed}
-        if best is None or m["mse_val"] < best["metrics"]["mse_val"]:
-            best = res
-        if m["nmse_val"] <= opts["nmse_threshold"]:
+            out = [train_rbf(*tr[c], *va[c], RBFConfig()) for c in pending]
+            for c, (net, _) in zip(pending, out, strict=True):  # the online gain's parameters
+                net["online"] = online_params(data.meta["law"][c], net, norms[c])
+        else:
+            bar, cb = _epoch_bar(
+                f"{set_name} {method} attempt {attempt + 1}", opts["epochs"], len(pending), opts["progress"]
+            )
+            args = ([tr[c][0] for c in pending], [tr[c][1] for c in pending])
+            args += ([va[c][0] for c in pending], [va[c][1] for c in pending])
+            if method == "bp":
+                from gains.bp import BPConfig, train_bp_batched
+
+                cfg = BPConfig(
+                    max_epochs=opts["epochs"], optimizer=opts["bp_optimizer"], batch_size=opts["bp_batch"]
+                )
+                out = train_bp_batched(*args, cfg, seeds, on_epoch=cb)
+            else:
+                from gains.lm import LMConfig, train_lm_batched
+
+                out = train_lm_batched(*args, LMConfig(max_epochs=opts["epochs"]), seeds, on_epoch=cb)
+            bar.close()
+        for c, seed, (net, lg) in zip(pending, seeds, out, strict=True):
+            attempts[c] += 1
+            m = metrics(_predictor(kind, net, norms[c]).evaluate_x, chans[c])
+            if best[c] is None or m["mse_val"] < best[c]["metrics"]["mse_val"]:  # type: ignore[index]
+                best[c] = {"net": net, "log": lg, "metrics": m, "seed": seed, "attempt": attempt + 1}
+        pending = [c for c in pending if best[c]["metrics"]["nmse_val"] > opts["nmse_threshold"]]  # type: ignore[index]
+        if not pending:
             break
-    assert best is not None
-    log = best["log"]
-    row = {
-        **best["metrics"],
-        "epochs": log.epochs,
-        "seconds": log.seconds,
-        "stop_reason": log.stop_reason,
-        "attempts": tried,
-        "seed": best["seed"],
-        "passed": bool(best["metrics"]["nmse_val"] <= opts["nmse_threshold"]),
-        "floor_mse_test": binned_floor(cd, norm),
-        "history_train": log.history_train,
-        "history_val": log.history_val,
-        **{k: v for k, v in log.extra.items()},
-    }
-    return {"channel": cd.channel, "net": best["net"], "norm": norm, "row": row}
+    results = []
+    for c, cd in enumerate(chans):
+        b = best[c]
+        assert b is not None
+        lg = b["log"]
+        row = {
+            **b["metrics"],
+            "epochs": lg.epochs,
+            "seconds": lg.seconds,
+            "stop_reason": lg.stop_reason,
+            "attempts": attempts[c],
+            "shipped_attempt": b["attempt"],
+            "seed": b["seed"],
+            "passed": bool(b["metrics"]["nmse_val"] <= opts["nmse_threshold"]),
+            "floor_mse_test": binned_floor(cd, norms[c]),
+            "history_train": lg.history_train,
+            "history_val": lg.history_val,
+            **dict(lg.extra.items()),
+        }
+        results.append({"channel": cd.channel, "net": b["net"], "norm": norms[c], "row": row})
+    return {"set": set_name, "method": method, "results": results, "seconds": time.perf_counter() - t0}
+
+
+def run_jobs(jobs: list[tuple[str, str, str, dict[str, Any]]], workers: int) -> list[dict[str, Any]]:
+    """All jobs on ``workers`` processes (spawned, one torch thread each), longest first."""
+    from tqdm import tqdm
+
+    jobs = sorted(jobs, key=lambda j: -_COST[j[1]])
+    out: list[dict[str, Any]] = []
+    enabled = bool(jobs and jobs[0][3]["progress"])
+    with tqdm(
+        total=len(jobs), desc="training jobs", unit="job", position=0, disable=None if enabled else True
+    ) as bar:
+        if workers > 1 and len(jobs) > 1:
+            with mp.get_context("spawn").Pool(min(workers, len(jobs))) as pool:
+                for r in pool.imap_unordered(train_job, jobs):
+                    out.append(r)
+                    _log_job(r)
+                    bar.update()
+        else:
+            for j in jobs:
+                out.append(train_job(j))
+                _log_job(out[-1])
+                bar.update()
+    return out
+
+
+def _log_job(r: dict[str, Any]) -> None:
+    log.info("%s %s: %.1f s", r["set"], r["method"], r["seconds"])
+    for res in r["results"]:
+        row = res["row"]
+        log.info(
+            "  %s %s %5s: %4d epochs (%s), attempts %d, RMSE train/val/test %.4g/%.4g/%.4g, NMSE test %.3f%s",
+            r["set"],
+            r["method"],
+            res["channel"],
+            row["epochs"],
+            row["stop_reason"],
+            row["attempts"],
+            row["rmse_train"],
+            row["rmse_val"],
+            row["rmse_test"],
+            row["nmse_test"],
+            "" if row["passed"] else "  (MISSED threshold)",
+        )
 
 
 # ----------------------------------------------------------------------------------------------
-# orchestration
+# export
 
 
 def online_params(ch_law: dict[str, float], net: dict[str, Any], norm: Normalisation) -> dict[str, Any]:
@@ -177,8 +270,9 @@ def online_params(ch_law: dict[str, float], net: dict[str, Any], norm: Normalisa
 
     With k = η + ŵᵀφ and ŵ̇ = Γ(φ|s| − σ(ŵ − ŵ₀)): d(k − k₀)/dt = Γ|φ|²|s| − Γσ(k − k₀), which
     equals the law's k̄̇ = ζ2|s| − ζ1 k̄ for Γ = ζ2/⟨|φ|²⟩ and σ = ζ1/Γ (⟨·⟩: mean over the input
-    square).  w_max = k_max − k_min; k_max of the law is the ceiling; ŵ₀ from
-    :func:`gains.rbf.online_warm_start` on a 41×41 grid.
+    square).  w_max = k_max − k_min; k_max of the law is the ceiling (a law without one, the
+    thesis's: the largest k of the training data); ŵ₀ from :func:`gains.rbf.online_warm_start`
+    on a 41×41 grid.
     """
     from gains.rbf import online_warm_start
 
@@ -186,8 +280,8 @@ def online_params(ch_law: dict[str, float], net: dict[str, Any], norm: Normalisa
     g = np.linspace(-1, 1, 41)
     grid = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
     phi2 = float(np.mean(np.sum(rbf.features(grid) ** 2, axis=1)))
-    k_max = ch_law["k_max"]
-    gamma = ch_law["zeta2"] / phi2
+    k_max = ch_law["k_max"] if np.isfinite(ch_law["k_max"]) else norm.k_max
+    gamma = max(ch_law["zeta2"], 1e-12) / phi2
     w_max = max(k_max - ch_law["k_min"], 1e-6)
     k_off = norm.outputs(rbf(grid))
     w0 = online_warm_start(net["centres"], net["width"], k_off, grid, norm.k_min, w_max)
@@ -200,63 +294,21 @@ def online_params(ch_law: dict[str, float], net: dict[str, Any], norm: Normalisa
     }
 
 
-def run_method(
-    method: str, data: ds_mod.Dataset, opts: dict[str, Any], progress: bool
-) -> list[dict[str, Any]]:
-    jobs = [(method, data.channels[ch], opts) for ch in CHANNELS]
-    results: list[dict[str, Any]] = []
-    t0 = time.perf_counter()
-
-    def show(r: dict[str, Any]) -> None:
-        row = r["row"]
-        if progress:
-            print(
-                f"  {method} {r['channel']:>5}: {row['epochs']:4d} epochs ({row['stop_reason']}), "
-                f"{row['seconds']:6.1f} s, attempts {row['attempts']}, RMSE train/val/test "
-                f"{row['rmse_train']:.4g}/{row['rmse_val']:.4g}/{row['rmse_test']:.4g}, NMSE test "
-                f"{row['nmse_test']:.3f}{'' if row['passed'] else '  (MISSED threshold)'}",
-                file=sys.stderr,
-                flush=True,
-            )
-
-    if opts["workers"] > 1:
-        with mp.get_context("spawn").Pool(opts["workers"]) as pool:
-            for r in pool.imap_unordered(train_channel, jobs):
-                results.append(r)
-                show(r)
-    else:
-        for j in jobs:
-            r = train_channel(j)
-            results.append(r)
-            show(r)
-    if progress:
-        print(f"  {method}: done in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
-    return sorted(results, key=lambda r: CHANNELS.index(r["channel"]))
-
-
-def export_method(method: str, results: list[dict[str, Any]], data: ds_mod.Dataset, out: Path) -> None:
+def export_method(method: str, results: list[dict[str, Any]], out: Path) -> None:
     from gains import export
 
     if method == "rbf":
-        law = data.meta["law"]
         export.save_rbf(
-            out / "rbf.npz",
-            {
-                r["channel"]: (
-                    r["net"],
-                    r["norm"],
-                    online_params(law[CHANNELS.index(r["channel"])], r["net"], r["norm"]),
-                )
-                for r in results
-            },
+            out / "rbf.npz", {r["channel"]: (r["net"], r["norm"], r["net"]["online"]) for r in results}
         )
     else:
         export.save_mlp(out / f"{method}.npz", method, {r["channel"]: (r["net"], r["norm"]) for r in results})
 
 
-def small_check_config(seed: int, source: str) -> ds_mod.DataConfig:
-    """The tiny regenerated data set whose test-split metrics the report records (tests redo it)."""
-    return ds_mod.DataConfig(samples=2000, seed=seed, source=source, flight_duration=10.0, workers=1)
+def small_check_config(cfg: ds_mod.DataConfig) -> ds_mod.DataConfig:
+    """The tiny regenerated data set whose test-split metrics the report records (tests redo it):
+    the set's own flights, 2000 samples, about 5000 control steps of flight."""
+    return replace(cfg, samples=2000, flight_duration=min(10.0, 5000.0 / cfg.rate), workers=1)
 
 
 def check_metrics(out: Path, method: str, data: ds_mod.Dataset) -> dict[str, float]:
@@ -272,8 +324,22 @@ def check_metrics(out: Path, method: str, data: ds_mod.Dataset) -> dict[str, flo
     return res
 
 
+def file_hashes(out: Path) -> dict[str, str]:
+    """SHA-256 of every weights/check file in ``out`` (the report is checked against them)."""
+    names = [f"{m}.npz" for m in METHOD_ORDER] + ["check_split.npz"]
+    return {n: hashlib.sha256((out / n).read_bytes()).hexdigest() for n in names if (out / n).is_file()}
+
+
+# ----------------------------------------------------------------------------------------------
+# command line
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ.setdefault(var, "1")  # the workers' numpy/torch: one thread each, the pool has the cores
+    if not logging.getLogger().handlers:
+        logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
     try:
         return _main(args, argv)
     except (UsageError, ValueError, OSError, RuntimeError) as exc:
@@ -281,81 +347,132 @@ def main(argv: list[str] | None = None) -> int:
         return 2 if isinstance(exc, UsageError) else 1
 
 
+def _check_args(args: argparse.Namespace, samples: int, epochs: int) -> None:
+    bad = []
+    if samples < 20:
+        bad.append("--samples >= 20")
+    if epochs < 1:
+        bad.append("--epochs >= 1")
+    if args.workers < 1:
+        bad.append("--workers >= 1")
+    if args.max_attempts < 1:
+        bad.append("--max-attempts >= 1")
+    if args.bp_batch is not None and args.bp_batch < 1:
+        bad.append("--bp-batch >= 1")
+    if not args.nmse_threshold > 0:
+        bad.append("--nmse-threshold > 0")
+    if args.flight_duration is not None and not args.flight_duration > 0:
+        bad.append("--flight-duration > 0")
+    if bad:
+        raise UsageError("need " + ", ".join(bad))
+    if args.set == "all" and (args.data is not None or args.data_out is not None):
+        raise UsageError("--data and --data-out name one data set: give --set digital or --set thesis")
+    if args.data is not None and not args.data.is_file():
+        raise UsageError(f"data set not found: {args.data}")
+
+
 def _main(args: argparse.Namespace, argv: list[str] | None) -> int:
+    from gains import export
+
+    t0 = time.perf_counter()
     progress = not args.no_progress
     samples = args.samples if args.samples is not None else (20000 if args.quick else 1_000_000)
     epochs = args.epochs if args.epochs is not None else (100 if args.quick else 1000)
-    if (
-        samples < 20
-        or epochs < 1
-        or args.workers < 1
-        or args.max_attempts < 1
-        or args.bp_batch < 1
-        or not args.nmse_threshold > 0
-    ):
-        raise UsageError(
-            "--samples >= 20, --epochs >= 1, --workers >= 1, --max-attempts >= 1, --bp-batch >= 1, "
-            "threshold > 0"
-        )
-    # --quick never overwrites the shipped weights unless --out says so
-    out: Path = args.out or (DEFAULT_DATA.parent / "quick" if args.quick else DEFAULT_OUT)
-    if args.data_out is None:
-        args.data_out = out / "dataset.npz" if args.quick else DEFAULT_DATA
-    methods = ["bp", "lm", "rbf"] if args.method == "all" else [args.method]
+    _check_args(args, samples, epochs)
+    sets = list(ds_mod.SETS) if args.set == "all" else [args.set]
+    methods = list(METHOD_ORDER) if args.method == "all" else [args.method]
+    root: Path = args.out or (DATA_DIR / "quick" if args.quick else DEFAULT_OUT)
     command = "quadlink train " + " ".join(
         shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:])
     )
-    t0 = time.perf_counter()
+    prov = export.provenance(command)
+    # 1. data (all sets' flights in one pool)
+    overrides: dict[str, Any] = {"samples": samples, "seed": args.seed, "source": args.source}
+    overrides["workers"] = args.workers
+    if args.flight_duration is not None:
+        overrides["flight_duration"] = args.flight_duration
+    cfgs = {s: ds_mod.set_config(s, **overrides) for s in sets}
+    paths: dict[str, Path] = {}
+    datasets: dict[str, ds_mod.Dataset] = {}
     if args.data is not None:
-        if not args.data.is_file():
-            raise UsageError(f"dataset not found: {args.data}")
-        data = ds_mod.load(args.data)
-        data_path = args.data
+        datasets[sets[0]] = ds_mod.load(args.data)
+        paths[sets[0]] = args.data
     else:
-        cfg = ds_mod.DataConfig(samples=samples, seed=args.seed, source=args.source, workers=args.workers)
-        if args.flight_duration is not None:
-            cfg = replace(cfg, flight_duration=args.flight_duration)
-        if progress:
-            print(f"generating data: {cfg.samples} samples/channel, source {cfg.source}", file=sys.stderr)
-        data = ds_mod.generate(cfg, progress=progress)
-        data_path = args.data_out
-        ds_mod.save(data, data_path)
+        log.info(
+            "generating data: %s", ", ".join(f"{s}: {c.samples} samples/channel" for s, c in cfgs.items())
+        )
+        datasets = ds_mod.generate_many(cfgs, progress=progress)
+        for s, d in datasets.items():
+            paths[s] = args.data_out or (root / s / "dataset.npz" if args.quick else data_path(s))
+            ds_mod.save(d, paths[s])
+    t_data = time.perf_counter() - t0
+    # 2. training jobs
     opts = {
         "epochs": epochs,
         "seed": args.seed,
         "bp_optimizer": args.bp_optimizer,
-        "bp_batch": args.bp_batch,
+        "bp_batch": args.bp_batch if args.bp_batch is not None else 256,
         "nmse_threshold": args.nmse_threshold,
         "max_attempts": args.max_attempts,
-        "workers": args.workers,
         "progress": progress,
     }
+    jobs = [(s, m, str(paths[s]), opts) for s in sets for m in methods]
+    t1 = time.perf_counter()
+    done = run_jobs(jobs, args.workers)
+    t_train = time.perf_counter() - t1
+    # 3. export and reports, per set
+    for s in sets:
+        _write_set(
+            s, root / s, datasets[s], paths[s], [r for r in done if r["set"] == s], methods, args, opts, prov
+        )
+    total = time.perf_counter() - t0
+    for s in sets:
+        rep_path = root / s / "report.json"
+        rep = json.loads(rep_path.read_text())
+        rep["provenance"].update(export.finish_provenance(total, t_data, t_train))
+        export.write_report(root / s, rep)
+    log.info(
+        "wrote %s in %.1f s wall (data %.1f s, training %.1f s)",
+        ", ".join(f"{root / s}/{{{','.join(methods)}}}.npz" for s in sets),
+        total,
+        t_data,
+        t_train,
+    )
+    return 0
+
+
+def _write_set(
+    set_name: str,
+    out: Path,
+    data: ds_mod.Dataset,
+    path: Path,
+    done: list[dict[str, Any]],
+    methods: list[str],
+    args: argparse.Namespace,
+    opts: dict[str, Any],
+    prov: dict[str, Any],
+) -> None:
+    from gains import export
+
+    out.mkdir(parents=True, exist_ok=True)
     report_path = out / "report.json"
     report: dict[str, Any] = {"methods": {}}
-    if report_path.is_file() and len(methods) < 3:
-        import json
-
+    if report_path.is_file() and len(methods) < len(METHOD_ORDER):
         report = json.loads(report_path.read_text())  # keep the other methods' sections
-        for sec in report.get("methods", {}).values():  # older reports: one command for all
-            sec.setdefault("command", report.get("command", ""))
-            sec.setdefault("options", report.get("options", {}))
-    small_cfg = small_check_config(int(data.meta["config"]["seed"]), data.meta["config"]["source"])
+    cfg = ds_mod.config_from_meta(data.meta)
+    small_cfg = small_check_config(cfg)
     small = ds_mod.generate(small_cfg, progress=False)
     check_split = {ch: data.channels[ch].split("test") for ch in CHANNELS}
     check_split = {ch: (X[:CHECK_N], y[:CHECK_N]) for ch, (X, y) in check_split.items()}
     check_ds = ds_mod.Dataset(
         {ch: ChannelData(ch, X, y, X, y, X, y, data.channels[ch].eta) for ch, (X, y) in check_split.items()}
     )
-    from gains import export
-
     export.save_check_split(out / "check_split.npz", check_split)
-    for method in methods:
-        if progress:
-            print(f"training {method} ({DESCRIPTIONS[method]})", file=sys.stderr)
-        results = run_method(method, data, opts, progress)
-        export_method(method, results, data, out)
+    for r in sorted(done, key=lambda r: METHOD_ORDER.index(r["method"])):
+        method, results = r["method"], r["results"]
+        export_method(method, results, out)
         notes = []
-        missed = [r["channel"] for r in results if not r["row"]["passed"]]
+        missed = [x["channel"] for x in results if not x["row"]["passed"]]
         if missed:
             notes.append(
                 f"channels {', '.join(missed)} missed the validation NMSE threshold {args.nmse_threshold} "
@@ -363,14 +480,14 @@ def _main(args: argparse.Namespace, argv: list[str] | None) -> int:
             )
         if method == "bp":
             notes.append(
-                f"optimizer {args.bp_optimizer}: {BP_OPTIMIZER_NOTES[args.bp_optimizer](args.bp_batch)}"
+                f"optimizer {args.bp_optimizer}: {BP_OPTIMIZER_NOTES[args.bp_optimizer](opts['bp_batch'])}"
             )
         report["methods"][method] = {
-            "description": DESCRIPTIONS[method]
-            + (" (Adam variant)" if method == "bp" and args.bp_optimizer == "adam" else ""),
-            "command": command,
-            "options": opts,
-            "channels": {r["channel"]: r["row"] for r in results},
+            "description": DESCRIPTIONS[method],
+            "command": prov["command"],
+            "options": {k: v for k, v in opts.items() if k != "progress"},
+            "seconds": r["seconds"],
+            "channels": {x["channel"]: x["row"] for x in results},
             "notes": notes,
             "check_split_mse": check_metrics(out, method, check_ds),
             "small_regen_test_mse": check_metrics(out, method, small),
@@ -382,23 +499,19 @@ def _main(args: argparse.Namespace, argv: list[str] | None) -> int:
             sec["check_split_mse"] = check_metrics(out, method, check_ds)
             sec["small_regen_test_mse"] = check_metrics(out, method, small)
     report.update(
-        command=command,
-        dataset={**{k: v for k, v in data.meta.items() if k != "flights"}, "path": str(data_path)},
+        set=set_name,
+        set_description=ds_mod.SET_DESCRIPTIONS.get(set_name, ""),
+        command=prov["command"],
+        provenance=prov,
+        dataset={**{k: v for k, v in data.meta.items() if k != "flights"}, "path": str(path)},
         flights=data.meta.get("flights", []),
-        options=opts,
         nmse_threshold=args.nmse_threshold,
         max_attempts=args.max_attempts,
         small_regen_config=asdict(small_cfg),
         check_split={"file": "check_split.npz", "n_per_channel": CHECK_N},
-        total_seconds=time.perf_counter() - t0,
     )
+    report["files"] = file_hashes(out)
     export.write_report(out, report)
-    if progress:
-        print(
-            f"wrote {out}/{{{','.join(methods)}}}.npz and report in {time.perf_counter() - t0:.1f} s",
-            file=sys.stderr,
-        )
-    return 0
 
 
 if __name__ == "__main__":

@@ -50,23 +50,34 @@ def test_numpy_mlp_equals_lm_forward() -> None:
     net, params = _mlp(5, (2, 16, 1))
     theta = torch.cat([params[0].reshape(-1), params[1], params[2].reshape(-1), params[3]])
     x = np.random.default_rng(1).uniform(-1, 1, size=(300, 2))
-    np.testing.assert_allclose(net(x), lm._forward(theta, torch.as_tensor(x), 16).numpy(), atol=1e-6)
+    np.testing.assert_allclose(
+        net(x), lm.forward(theta[None], torch.as_tensor(x)[None], 16)[0].numpy(), atol=1e-6
+    )
     layers = lm.theta_to_layers(theta.numpy(), 16)
     np.testing.assert_allclose(MLP(tuple(layers[0::2]), tuple(layers[1::2]))(x), net(x), atol=1e-12)
 
 
-def test_lm_analytic_jacobian_matches_autodiff() -> None:
-    _, params = _mlp(7, (2, 16, 1))
-    theta = torch.cat([params[0].reshape(-1), params[1], params[2].reshape(-1), params[3]])
-    x = torch.as_tensor(np.random.default_rng(2).uniform(-1, 1, size=(40, 2)))
-    y = torch.zeros(40, dtype=torch.float64)
-    J_auto = torch.func.jacrev(lambda th: y - lm._forward(th, x, 16))(theta)
-    torch.testing.assert_close(lm.jacobian(theta, x, 16), J_auto, rtol=1e-10, atol=1e-12)
-    JtJ, Jte, sse = lm.normal_equations(theta, x, y, 16, chunk=7)  # chunking must not matter
-    torch.testing.assert_close(JtJ, J_auto.T @ J_auto)
-    e = y - lm._forward(theta, x, 16)
-    torch.testing.assert_close(Jte, J_auto.T @ e)
-    assert sse == pytest.approx(0.5 * float(e @ e))
+@pytest.mark.parametrize("jtj_dtype", [torch.float64, torch.float32])
+def test_lm_analytic_jacobian_and_normal_equations_match_autodiff(jtj_dtype: torch.dtype) -> None:
+    """Two networks at once (batched); the normal equations from the blocked buffer equal JᵀJ and
+    Jᵀe of the autodiff Jacobian, whatever the chunking; float32 JᵀJ to float32 precision."""
+    thetas = []
+    for seed in (7, 8):
+        _, params = _mlp(seed, (2, 16, 1))
+        thetas.append(torch.cat([params[0].reshape(-1), params[1], params[2].reshape(-1), params[3]]))
+    theta = torch.stack(thetas)
+    x = torch.as_tensor(np.random.default_rng(2).uniform(-1, 1, size=(2, 40, 2)))
+    y = torch.as_tensor(np.random.default_rng(3).uniform(-1, 1, size=(2, 40)))
+    J, o = lm.jacobian(theta, x, 16)
+    rtol = 1e-10 if jtj_dtype == torch.float64 else 1e-5
+    JtJ, Jte, sse = lm.normal_equations(theta, x, y, 16, chunk=7, jtj_dtype=jtj_dtype)
+    for c in range(2):
+        J_auto = torch.func.jacrev(lambda th, c=c: y[c] - lm.forward(th[None], x[c : c + 1], 16)[0])(theta[c])
+        torch.testing.assert_close(J[c], J_auto, rtol=1e-10, atol=1e-12)
+        e = y[c] - o[c]
+        torch.testing.assert_close(JtJ[c], J_auto.T @ J_auto, rtol=rtol, atol=rtol)
+        torch.testing.assert_close(Jte[c], J_auto.T @ e, rtol=rtol, atol=rtol)
+        assert float(sse[c]) == pytest.approx(0.5 * float(e @ e), rel=1e-12)
 
 
 def test_numpy_rbf_equals_trainer_prediction() -> None:

@@ -2,16 +2,18 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
+import logging
 
 import numpy as np
 import pytest
 import torch
 
 from gains import dataset, train
-from gains.bp import BPConfig, train_bp
+from gains.bp import BPConfig, train_bp, train_bp_batched
 from gains.fit import fit_normalisation, normalised
-from gains.lm import LMConfig, train_lm
+from gains.lm import LMConfig, train_lm, train_lm_batched
 from gains.rbf import RBFConfig, train_rbf
 from quadlink.control.networks import CHANNELS, load_gains, load_online_rbf_gains
 
@@ -66,14 +68,15 @@ def test_bp_full_batch_gradient_descent_lowers_the_loss(synth: dataset.Dataset) 
     assert all(b <= a for a, b in zip(log.history_train, log.history_train[1:], strict=False))  # GD, small lr
 
 
-def test_bp_minibatch_sgd_lowers_the_loss_a_lot_and_is_seeded(synth: dataset.Dataset) -> None:
-    """The shipped ABPSMC trainer: plain SGD, α = 0.001, shuffled mini-batches of 32 (default)."""
+def test_bp_minibatch_gradient_descent_lowers_the_loss_a_lot_and_is_seeded(synth: dataset.Dataset) -> None:
+    """The shipped ABPSMC trainer: Eq. 5.6 with α = 0.001 on Eq. 5.3's sum over shuffled
+    mini-batches of 256 patterns (default)."""
     Xtr, ytr, Xva, yva = _split(synth)
-    cfg = BPConfig(max_epochs=60, max_fail=1000)
-    assert (cfg.optimizer, cfg.lr, cfg.batch_size) == ("sgd", 1e-3, 32)
+    cfg = BPConfig(max_epochs=30, max_fail=1000)
+    assert (cfg.optimizer, cfg.lr, cfg.batch_size) == ("sgd", 1e-3, 256)
     w, log = train_bp(Xtr, ytr, Xva, yva, cfg, seed=1)
-    assert log.extra["steps"] == 60 * -(-len(ytr) // 32)
-    assert min(log.history_val) < 0.5 * log.history_val[0]
+    assert log.extra["steps"] == 30 * -(-len(ytr) // 256)
+    assert min(log.history_val) < 0.3 * log.history_val[0]
     w2, log2 = train_bp(Xtr, ytr, Xva, yva, cfg, seed=1)
     assert log2.history_val == log.history_val  # same seed → same shuffles → same numbers
     for a, b in zip(w, w2, strict=True):
@@ -81,32 +84,63 @@ def test_bp_minibatch_sgd_lowers_the_loss_a_lot_and_is_seeded(synth: dataset.Dat
 
 
 def test_bp_backpropagation_equals_autograd() -> None:
-    from gains.bp import init_mlp, loss_and_grad, mlp_forward
+    """Eq. 5.3/5.5 for two stacked networks against torch.autograd of ½Σe² per network."""
+    from gains.bp import init_mlp, mlp_forward, sse_and_grad, stack_params
 
     g = torch.Generator().manual_seed(3)
-    x, y = torch.rand(257, 2, generator=g, dtype=torch.float64) * 2 - 1, torch.rand(257, dtype=torch.float64)
-    params = [p.requires_grad_(True) for p in init_mlp((2, 16, 16, 1), 5, torch.float64)]
-    loss = torch.mean((mlp_forward(params, x) - y) ** 2)
-    ref = torch.autograd.grad(loss, params)
+    x = torch.rand(2, 257, 2, generator=g, dtype=torch.float64) * 2 - 1
+    y = torch.rand(2, 257, generator=g, dtype=torch.float64)
+    nets = [[p.requires_grad_(True) for p in init_mlp((2, 16, 16, 1), s, torch.float64)] for s in (5, 6)]
     with torch.no_grad():
-        val, grads = loss_and_grad(params, x, y)
-    assert val == pytest.approx(float(loss.detach()), rel=1e-12)
-    for a, b in zip(grads, ref, strict=True):
-        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
+        sse, grads = sse_and_grad(stack_params([[p.detach() for p in n] for n in nets]), x, y)
+    for c, params in enumerate(nets):
+        loss = 0.5 * torch.sum((mlp_forward(params, x[c]) - y[c]) ** 2)
+        ref = torch.autograd.grad(loss, params)
+        assert float(sse[c]) == pytest.approx(float(loss.detach()), rel=1e-12)
+        for gb, r in zip(grads, ref, strict=True):
+            torch.testing.assert_close(gb[c].reshape(r.shape), r, rtol=1e-10, atol=1e-12)
 
 
-def test_bp_rejects_an_unknown_optimizer(synth: dataset.Dataset) -> None:
-    with pytest.raises(ValueError, match="unknown BP optimizer"):
-        train_bp(*_split(synth), BPConfig(optimizer="momentum"), seed=0)
+def _channel_splits(ds: dataset.Dataset) -> tuple[list, list, list, list]:
+    parts = [_split(ds, ch) for ch in CHANNELS[:3]]
+    return tuple([p[i] for p in parts] for i in range(4))  # type: ignore[return-value]
 
 
-def test_bp_adam_variant_lowers_the_loss_a_lot(synth: dataset.Dataset) -> None:
+@pytest.mark.parametrize("method", ["bp", "lm"])
+def test_batched_trainer_gives_the_fit_of_each_channel_alone(synth: dataset.Dataset, method: str) -> None:
+    """Three channels trained as one batched model = each trained alone (same seeds): same epochs,
+    same stop, weights equal to float rounding."""
+    X, y, Xv, yv = _channel_splits(synth)
+    seeds = [11, 12, 13]
+    if method == "bp":
+        batched = train_bp_batched(X, y, Xv, yv, BPConfig(max_epochs=8), seeds)
+        alone = [train_bp(X[c], y[c], Xv[c], yv[c], BPConfig(max_epochs=8), seeds[c]) for c in range(3)]
+        tol = 1e-4  # float32
+    else:
+        batched = train_lm_batched(X, y, Xv, yv, LMConfig(max_epochs=8), seeds)
+        alone = [train_lm(X[c], y[c], Xv[c], yv[c], LMConfig(max_epochs=8), seeds[c]) for c in range(3)]
+        tol = 1e-5  # float32 JᵀJ blocks
+    for (wb, lb), (wa, la) in zip(batched, alone, strict=True):
+        assert (lb.epochs, lb.stop_reason) == (la.epochs, la.stop_reason)
+        np.testing.assert_allclose(lb.history_val, la.history_val, rtol=tol)
+        for a, b in zip(wb, wa, strict=True):
+            np.testing.assert_allclose(a, b, rtol=tol, atol=tol)
+
+
+def test_bp_stopping_criteria_fire(synth: dataset.Dataset) -> None:
     Xtr, ytr, Xva, yva = _split(synth)
-    _, log = train_bp(Xtr, ytr, Xva, yva, BPConfig(max_epochs=30, optimizer="adam", batch_size=256), seed=1)
-    assert min(log.history_val) < 0.5 * log.history_val[0]
+    _, log = train_bp(Xtr, ytr, Xva, yva, BPConfig(max_epochs=50, min_grad=1e9), seed=0)
+    assert (log.stop_reason, log.epochs) == ("min_grad", 1)
+    rng = np.random.default_rng(0)  # pure noise targets: validation cannot keep improving
+    noise = rng.uniform(-1, 1, len(ytr)), rng.uniform(-1, 1, len(yva))
+    _, log = train_bp(Xtr, noise[0], Xva, noise[1], BPConfig(max_epochs=200, max_fail=2), seed=0)
+    assert log.stop_reason == "max_fail" and log.epochs < 200
+    assert log.extra["best_epoch"] == log.epochs - 2
+    _, log = train_bp(Xtr, ytr, Xva, yva, BPConfig(max_epochs=50, lr=10.0, batch_size=2048), seed=0)
+    assert log.stop_reason == "diverged" and log.epochs < 50
 
 
-def test_lm_lowers_the_loss_and_stops_by_rule(synth: dataset.Dataset) -> None:
+def test_lm_lowers_the_loss_and_stopping_criteria_fire(synth: dataset.Dataset) -> None:
     Xtr, ytr, Xva, yva = _split(synth)
     layers, log = train_lm(Xtr, ytr, Xva, yva, LMConfig(max_epochs=60), seed=2)
     assert min(log.history_val) < 0.3 * log.history_val[0]
@@ -114,6 +148,15 @@ def test_lm_lowers_the_loss_and_stops_by_rule(synth: dataset.Dataset) -> None:
     assert [a.shape for a in layers] == [(16, 2), (16,), (1, 16), (1,)]
     _, log_tiny = train_lm(Xtr, ytr, Xva, yva, LMConfig(max_epochs=50, min_grad=1e9), seed=2)
     assert log_tiny.stop_reason == "min_grad" and log_tiny.epochs == 0
+    # targets that the initial network already fits exactly: no step can lower E, μ climbs past μ_max
+    from gains.lm import forward, initial_theta
+
+    start = initial_theta(16, 2)[None]
+    yt = forward(start, torch.as_tensor(Xtr[None]), 16)[0].numpy()
+    yv = forward(start, torch.as_tensor(Xva[None]), 16)[0].numpy()
+    _, log_mu = train_lm(Xtr, yt, Xva, yv, LMConfig(max_epochs=50, min_grad=0.0), seed=2)
+    assert (log_mu.stop_reason, log_mu.epochs) == ("mu_max", 0)
+    assert log_mu.extra["final_mu"] > 1e10 and log_mu.extra["solves"] == 13  # 0.01 · 10^13 > 1e10
 
 
 def test_rbf_least_squares_beats_the_mean(synth: dataset.Dataset) -> None:
@@ -123,49 +166,69 @@ def test_rbf_least_squares_beats_the_mean(synth: dataset.Dataset) -> None:
     assert min(log.history_val) < 0.5 * float(np.var(yva))
 
 
-def test_train_cli_end_to_end_and_retrain_loop(synth: dataset.Dataset, tmp_path, capsys) -> None:
+def test_train_cli_both_sets_end_to_end_and_retrain_loop(tmp_path, caplog) -> None:
+    """Synthetic flights of both sets, all methods, an impossible threshold: every channel is
+    retrained and says so; the reports carry provenance, the set's data origin and file hashes."""
+    out = tmp_path / "w"
+    argv = ["--source", "synthetic", "--samples", "600", "--flight-duration", "0.4", "--epochs", "4"]
+    argv += ["--out", str(out), "--workers", "1", "--nmse-threshold", "1e-9", "--max-attempts", "2"]
+    with caplog.at_level(logging.INFO, logger="gains.train"):
+        assert train.main(argv + ["--no-progress"]) == 0
+    for s in ("digital", "thesis"):
+        rep = json.loads((out / s / "report.json").read_text())
+        assert rep["set"] == s and rep["dataset"]["config"]["preset"] == s
+        prov = rep["provenance"]
+        assert prov["command"].startswith("quadlink train --source synthetic")
+        assert set(prov["versions"]) >= {"numpy", "torch", "pymavlink"} and prov["machine"]["cpus"] >= 1
+        assert (
+            prov["wall_seconds"] > 0 and len(prov["git_commit"]) in (7, 40) or prov["git_commit"] == "unknown"
+        )
+        for name, digest in rep["files"].items():
+            assert hashlib.sha256((out / s / name).read_bytes()).hexdigest() == digest
+        for m in ("bp", "lm", "rbf"):
+            rows = rep["methods"][m]["channels"]
+            assert set(rows) == set(CHANNELS)
+            for r in rows.values():
+                assert r["passed"] is False
+                assert r["attempts"] == (1 if m == "rbf" else 2)
+                assert r["rmse_test"] == pytest.approx(np.sqrt(r["mse_test"]))
+                assert r["stop_reason"] and r["epochs"] >= 1
+            assert "missed" in rep["methods"][m]["notes"][0]
+            assert len(load_gains(m, out / s / f"{m}.npz")) == 6
+        assert len(load_online_rbf_gains(out / s / "rbf.npz")) == 6
+        md = (out / s / "report.md").read_text()
+        assert f"weight set `{s}`" in md and "| channel |" in md and "git `" in md
+    assert json.loads((out / "thesis" / "report.json").read_text())["dataset"]["config"]["rate"] == 10_000.0
+    assert "MISSED" in caplog.text and "wall" in caplog.text
+
+
+def test_train_cli_one_set_one_method_keeps_the_other_sections(synth: dataset.Dataset, tmp_path) -> None:
     data = tmp_path / "d.npz"
     dataset.save(synth, data)
     out = tmp_path / "w"
-    rc = train.main(
-        [
-            "--method",
-            "all",
-            "--data",
-            str(data),
-            "--out",
-            str(out),
-            "--epochs",
-            "5",
-            "--workers",
-            "1",
-            "--nmse-threshold",
-            "1e-9",
-            "--max-attempts",
-            "2",
-        ]
-    )
-    assert rc == 0
-    rep = json.loads((out / "report.json").read_text())
-    for m in ("bp", "lm", "rbf"):
-        rows = rep["methods"][m]["channels"]
-        assert set(rows) == set(CHANNELS)
-        for r in rows.values():  # an impossible threshold: every channel retrains and says so
-            assert r["passed"] is False
-            assert r["attempts"] == (1 if m == "rbf" else 2)
-            assert r["rmse_test"] == pytest.approx(np.sqrt(r["mse_test"]))
-        assert "missed" in rep["methods"][m]["notes"][0]
-        assert len(load_gains(m, out / f"{m}.npz")) == 6
-    assert "MISSED" in capsys.readouterr().err
-    assert len(load_online_rbf_gains(out / "rbf.npz")) == 6
-    assert "| channel |" in (out / "report.md").read_text()
+    common = ["--set", "digital", "--data", str(data), "--out", str(out), "--workers", "1", "--no-progress"]
+    assert train.main(common + ["--method", "rbf"]) == 0
+    assert train.main(common + ["--method", "lm", "--epochs", "3"]) == 0
+    rep = json.loads((out / "digital" / "report.json").read_text())
+    assert set(rep["methods"]) == {"rbf", "lm"} and set(rep["files"]) == {
+        "lm.npz",
+        "rbf.npz",
+        "check_split.npz",
+    }
+    assert not (out / "thesis").exists()
 
 
 def test_train_cli_rejects_bad_values(tmp_path, capsys) -> None:
     assert train.main(["--samples", "3", "--out", str(tmp_path)]) == 2
-    assert train.main(["--data", str(tmp_path / "missing.npz"), "--out", str(tmp_path)]) == 2
+    assert (
+        train.main(["--set", "digital", "--data", str(tmp_path / "missing.npz"), "--out", str(tmp_path)]) == 2
+    )
+    assert (
+        train.main(["--data", str(tmp_path / "missing.npz"), "--out", str(tmp_path)]) == 2
+    )  # two sets, one file
+    assert train.main(["--bp-batch", "0", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err
-    assert "error:" in err and "Traceback" not in err
+    assert err.count("error:") == 4 and "Traceback" not in err
 
 
 def test_online_warm_start_is_a_box_constrained_fit() -> None:
