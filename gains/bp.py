@@ -23,6 +23,8 @@ Stopping, per network, checked once per epoch (MATLAB ``traingd``/``trainlm`` se
   displacement (Σ of the epoch's steps = α Σ g); when that estimate is below 10 × min_grad the
   exact full-split gradient is computed and decides.
 * ``max_fail``: the validation error has not improved for 6 consecutive epochs;
+* ``plateau``: the best validation error improved by less than 0.1 % over the last 50 epochs
+  (:class:`gains.fit.ValidationStop`);
 * ``max_epochs``.  The weights with the best validation error are returned.  A network whose
   error turns non-finite stops with ``diverged`` (a batch too large for α, docs/gains.md).
 
@@ -46,7 +48,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from gains.fit import TrainLog, ValidationStop
+from gains.fit import PLATEAU_TOL, PLATEAU_WINDOW, TrainLog, ValidationStop
 
 log = logging.getLogger(__name__)
 
@@ -60,7 +62,8 @@ class BPConfig:
     """hidden: hidden layer sizes; lr: α (Eq. 5.6, per pattern for "sgd"); max_epochs; min_grad:
     stop when the full-split gradient norm of the MSE is below; max_fail: validation patience
     [epochs]; optimizer: "sgd" (mini-batch, Eq. 5.3 over each mini-batch) or "gd" (full batch,
-    mean squared error, MATLAB traingd); batch_size: patterns per "sgd" step."""
+    mean squared error, MATLAB traingd); batch_size: patterns per "sgd" step; plateau_window
+    [epochs], plateau_tol: the plateau rule (gains.fit.ValidationStop)."""
 
     hidden: tuple[int, ...] = (16, 16)
     lr: float = 1e-3
@@ -69,6 +72,8 @@ class BPConfig:
     max_fail: int = 6
     optimizer: str = "sgd"
     batch_size: int = 256
+    plateau_window: int = PLATEAU_WINDOW
+    plateau_tol: float = PLATEAU_TOL
 
     def __post_init__(self) -> None:
         if self.optimizer not in OPTIMIZERS:
@@ -236,7 +241,7 @@ def train_bp_batched(
     gens = [torch.Generator().manual_seed(int(s) + 1) for s in seeds]
     batch = n if cfg.optimizer == "gd" else cfg.batch_size
     logs = [TrainLog(extra={"optimizer": cfg.optimizer, "lr": cfg.lr, "batch_size": batch}) for _ in seeds]
-    stops = [ValidationStop(cfg.max_fail) for _ in seeds]
+    stops = [ValidationStop(cfg.max_fail, cfg.plateau_window, cfg.plateau_tol) for _ in seeds]
     best: list[list[np.ndarray]] = [unstack_params(A, c) for c in range(C)]
     grad_norm = np.full(C, np.nan)
     steps = 0
@@ -281,7 +286,7 @@ def train_bp_batched(
                 lg.history_val.append(float(val_mse[r]))
                 lg.epochs = epoch
                 tr[c], va[c] = train_mse[r], val_mse[r]
-                improved, fail = stops[c].step(float(val_mse[r]), epoch)
+                improved, why = stops[c].step(float(val_mse[r]), epoch)
                 if improved:
                     best[c] = unstack_params(A, r)
                 grad_norm[c] = exact.get(r, est[r])
@@ -289,8 +294,8 @@ def train_bp_batched(
                     lg.stop_reason = "diverged"  # α·batch above the stability bound; best weights kept
                 elif r in exact and exact[r] < cfg.min_grad:
                     lg.stop_reason = "min_grad"
-                elif fail:
-                    lg.stop_reason = "max_fail"
+                elif why:
+                    lg.stop_reason = why
                 if lg.stop_reason:
                     done_rows.append(r)
             if on_epoch is not None:

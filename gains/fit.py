@@ -103,20 +103,48 @@ class TrainLog:
     extra: dict[str, float | str] = field(default_factory=dict)
 
 
-class ValidationStop:
-    """MATLAB-style early stopping: count epochs whose validation error does not improve on the best
-    so far; stop at ``max_fail`` consecutive ones; the best-validation parameters are kept."""
+#: The plateau rule of :class:`ValidationStop`: stop when the best validation error has improved by
+#: less than PLATEAU_TOL (relative) over the last PLATEAU_WINDOW epochs.
+PLATEAU_WINDOW = 50
+PLATEAU_TOL = 1e-3
 
-    def __init__(self, max_fail: int = 6) -> None:
+
+class ValidationStop:
+    """Early stopping on the validation error, checked once per epoch.
+
+    * ``max_fail`` (MATLAB's validation checks): ``max_fail`` consecutive epochs whose validation
+      error does not improve on the best so far;
+    * ``plateau``: the best validation error has improved by less than ``plateau_tol`` (relative)
+      over the last ``plateau_window`` epochs — at that rate another 1000 epochs would gain less
+      than 1000/window × tol (2 % with the defaults).  A safety net for fits whose validation
+      error creeps down too slowly for ``max_fail`` to fire; ``plateau_window=0`` turns it off.
+
+    The best-validation parameters are the ones kept (the trainers' job)."""
+
+    def __init__(
+        self, max_fail: int = 6, plateau_window: int = PLATEAU_WINDOW, plateau_tol: float = PLATEAU_TOL
+    ) -> None:
         self.max_fail = max_fail
+        self.window = plateau_window
+        self.tol = plateau_tol
         self.best = float("inf")
         self.fails = 0
         self.best_epoch = 0
+        self.best_history: list[float] = []
 
-    def step(self, val: float, epoch: int) -> tuple[bool, bool]:
-        """→ (improved, stop)."""
-        if val < self.best:
+    def step(self, val: float, epoch: int) -> tuple[bool, str]:
+        """→ (improved, reason to stop: "" | "max_fail" | "plateau")."""
+        improved = val < self.best
+        if improved:
             self.best, self.fails, self.best_epoch = val, 0, epoch
-            return True, False
-        self.fails += 1
-        return False, self.fails >= self.max_fail
+        else:
+            self.fails += 1
+        self.best_history.append(self.best)
+        if self.fails >= self.max_fail:
+            return improved, "max_fail"
+        w = self.window
+        if w and len(self.best_history) > w:
+            old = self.best_history[-1 - w]
+            if old - self.best < self.tol * old:
+                return improved, "plateau"
+        return improved, ""

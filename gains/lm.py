@@ -14,15 +14,18 @@ Each epoch (Eq. 5.3-5.26, with e = d − o, Eq. 5.4, and J = ∂e/∂θ, Eq. 5.1
              else                  μ ← μ·μ_inc;  give up (stop training) when μ > μ_max
 
 μ starts at 0.01, μ_dec = 0.1, μ_inc = 10, μ_max = 1e10; at most 1000 epochs; stops when the
-gradient norm of the mean squared error (normalised units) is below 1e-6, or after 6 consecutive
-epochs without a better validation error (``max_fail``); the best-validation weights are returned.
+gradient norm of the mean squared error (normalised units) is below 1e-6, after 6 consecutive
+epochs without a better validation error (``max_fail``), or when the best validation error improved
+by less than 0.1 % over 50 epochs (``plateau``, :class:`gains.fit.ValidationStop`); the
+best-validation weights are returned.
 
 The Jacobian is analytic: for o = W₂ tanh(W₁x + b₁) + b₂ and a = W₂ ⊙ (1 − h²),
 ∂o/∂W₁ = a xᵀ, ∂o/∂b₁ = a, ∂o/∂W₂ = h, ∂o/∂b₂ = 1 (and J = −∂o/∂θ).  Memory is O(C × chunk × 65).
-Precision: θ, e, Jᵀe, E and the solve in float64; the product JᵀJ (the only O(N·P²) work) in
-float32 blocks summed in float64 (``jtj_dtype``; the fit is unchanged against float64,
-docs/gains.md).  A step is accepted on the float64 E, so a rounding error in JᵀJ can only cost a
-retry with a larger μ, never a worse fit.
+Precision: θ, the forward pass, e, Jᵀe, E (the accept test, Eq. 5.3) and the solve in float64;
+the product JᵀJ (the O(N·P²) work) in float32 chunks summed in float64 (``ne_dtype``; the fit is
+unchanged against float64, docs/gains.md).  A step is accepted on the float64 E, so a rounding
+error in JᵀJ can only cost a retry with a larger μ, never a worse fit; it limits a zero-residual
+fit to about 1e-7 of JᵀJ, far below the gain data's noise.
 """
 
 from __future__ import annotations
@@ -36,7 +39,7 @@ import numpy as np
 import torch
 
 from gains.bp import init_mlp
-from gains.fit import TrainLog, ValidationStop
+from gains.fit import PLATEAU_TOL, PLATEAU_WINDOW, TrainLog, ValidationStop
 
 log = logging.getLogger(__name__)
 
@@ -44,8 +47,8 @@ log = logging.getLogger(__name__)
 @dataclass(frozen=True)
 class LMConfig:
     """hidden: hidden units; mu: initial μ; mu_dec, mu_inc, mu_max: trainlm's adaptation;
-    max_epochs; min_grad; max_fail; chunk: rows per Jacobian block; jtj_dtype: "float32" |
-    "float64" for the JᵀJ product."""
+    max_epochs; min_grad; max_fail; plateau_window, plateau_tol (gains.fit); chunk: rows per
+    block; ne_dtype: "float32" | "float64" for the normal equations."""
 
     hidden: int = 16
     mu: float = 0.01
@@ -55,12 +58,14 @@ class LMConfig:
     max_epochs: int = 1000
     min_grad: float = 1e-6
     max_fail: int = 6
-    chunk: int = 32768
-    jtj_dtype: str = "float32"
+    chunk: int = 16384
+    ne_dtype: str = "float32"
+    plateau_window: int = PLATEAU_WINDOW
+    plateau_tol: float = PLATEAU_TOL
 
     def __post_init__(self) -> None:
-        if self.jtj_dtype not in ("float32", "float64"):
-            raise ValueError(f"jtj_dtype must be float32 or float64, got {self.jtj_dtype!r}")
+        if self.ne_dtype not in ("float32", "float64"):
+            raise ValueError(f"ne_dtype must be float32 or float64, got {self.ne_dtype!r}")
         if self.hidden < 1 or self.max_epochs < 1 or self.max_fail < 1 or self.chunk < 1:
             raise ValueError("LM hidden, max_epochs, max_fail and chunk must be >= 1")
         if not (0 < self.mu <= self.mu_max and 0 < self.mu_dec < 1 < self.mu_inc):
@@ -114,55 +119,53 @@ def jacobian(theta: torch.Tensor, x: torch.Tensor, H: int) -> tuple[torch.Tensor
     return -do, o
 
 
-#: Column order of the Jacobian blocks in :func:`normal_equations`: [a·x₀ (H), a·x₁ (H), a (H), h (H), 1];
-#: θ orders W₁ row by row (W₁[i, k] at 2i + k), so the W₁ columns are interleaved back at the end.
-def _block_order(H: int) -> torch.Tensor:
-    w1 = torch.arange(2 * H).reshape(H, 2).T.reshape(-1)  # block column j ↔ θ index w1[j]
-    return torch.cat([w1, torch.arange(2 * H, 4 * H + 1)])
-
-
 def normal_equations(
     theta: torch.Tensor,
     x: torch.Tensor,
     y: torch.Tensor,
     H: int,
     chunk: int,
-    jtj_dtype: torch.dtype = torch.float64,
+    dtype: torch.dtype = torch.float64,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """→ (JᵀJ (C, P, P), Jᵀe (C, P), E (C,)) with J = ∂e/∂θ (Eq. 5.18), accumulated in chunks.
 
-    Per chunk one buffer [∂o/∂θ | e] (= [−J | e]) in ``jtj_dtype`` and one batched product of it
-    with itself gives JᵀJ (Eq. 5.23) and Jᵀe (Eq. 5.20) together; the forward pass, e, E and the
-    sums over chunks are float64."""
+    The forward pass, e, Jᵀe (Eq. 5.20, from the factors of J) and E (Eq. 5.3) in float64; JᵀJ
+    (Eq. 5.23, the O(N·P²) part) as the product of a reused buffer ∂o/∂θ = −J in ``dtype`` with
+    itself (the sign cancels); the sums over chunks in float64."""
     C, P = theta.shape
-    w2 = _unpack(theta, H)[2][:, None, :].to(jtj_dtype)
-    G = torch.zeros(C, P + 1, P + 1, dtype=torch.float64)
+    w2 = _unpack(theta, H)[2][:, None, :]
+    w2l = w2.to(dtype)
+    JtJ = torch.zeros(C, P, P, dtype=torch.float64)
+    Jte = torch.zeros(C, P, dtype=torch.float64)
     sse = torch.zeros(C, dtype=torch.float64)
     buf: torch.Tensor | None = None
     for i in range(0, x.shape[1], chunk):
         xb = x[:, i : i + chunk]
         m = xb.shape[1]
+        if buf is None or buf.shape[1] != m:
+            buf = torch.empty(C, m, P, dtype=dtype)
+            buf[..., 4 * H] = 1.0  # ∂o/∂b2
         h, o = _hidden(theta, xb, H)
         e = y[:, i : i + chunk] - o  # Eq. 5.4
         sse += 0.5 * (e * e).sum(1)
-        if buf is None or buf.shape[1] != m:
-            buf = torch.empty(C, m, P + 1, dtype=jtj_dtype)
-            buf[..., 4 * H] = 1.0  # ∂o/∂b2
         hb, ab = buf[..., 3 * H : 4 * H], buf[..., 2 * H : 3 * H]
         hb.copy_(h)  # ∂o/∂W2 = h
         torch.mul(hb, hb, out=ab)
-        ab.mul_(w2).neg_().add_(w2)  # ∂o/∂b1 = a = W2 ⊙ (1 − h²)
-        xl = xb.to(jtj_dtype)
+        ab.mul_(w2l).neg_().add_(w2l)  # ∂o/∂b1 = a = W2 ⊙ (1 − h²)
+        xl = xb.to(dtype)
         torch.mul(ab, xl[..., 0:1], out=buf[..., 0:H])  # ∂o/∂W1[:, 0] = a x₀
         torch.mul(ab, xl[..., 1:2], out=buf[..., H : 2 * H])  # ∂o/∂W1[:, 1] = a x₁
-        buf[..., P] = e
-        G += torch.bmm(buf.transpose(1, 2), buf).double()
-    order = _block_order(H)
-    inv = torch.empty_like(order)
-    inv[order] = torch.arange(P)
-    JtJ = G[:, :P, :P][:, inv][:, :, inv]  # J = −∂o/∂θ: the sign cancels in JᵀJ
-    Jte = -G[:, :P, P][:, inv]
-    return JtJ, Jte, sse
+        JtJ += torch.bmm(buf.transpose(1, 2), buf).double()
+        ae = (1.0 - h * h).mul_(w2).mul_(e[..., None])  # a·e in float64
+        Jte[:, : 2 * H] -= torch.bmm(ae.transpose(1, 2), xb).reshape(C, 2 * H)  # J = −∂o/∂θ
+        Jte[:, 2 * H : 3 * H] -= ae.sum(1)
+        Jte[:, 3 * H : 4 * H] -= torch.bmm(h.transpose(1, 2), e[..., None])[..., 0]
+        Jte[:, 4 * H] -= e.sum(1)
+    # buffer columns [a·x₀ (H), a·x₁ (H), a, h, 1]; θ orders W₁ row by row (W₁[i, k] at 2i + k)
+    inv = torch.cat(
+        [torch.stack([torch.arange(H), torch.arange(H, 2 * H)], 1).reshape(-1), torch.arange(2 * H, P)]
+    )
+    return JtJ[:, inv][:, :, inv], Jte, sse
 
 
 def theta_to_layers(theta: np.ndarray, H: int) -> list[np.ndarray]:
@@ -199,7 +202,7 @@ def train_lm_batched(
     if not (len(X) == len(y) == len(Xv) == len(yv) == C) or C == 0:
         raise ValueError("need one training and one validation split per seed")
     f64 = torch.float64
-    jtj_dtype = torch.float32 if cfg.jtj_dtype == "float32" else f64
+    ne_dtype = torch.float32 if cfg.ne_dtype == "float32" else f64
     xa = torch.as_tensor(np.stack(X), dtype=f64)
     ya = torch.as_tensor(np.stack(y), dtype=f64)
     xva = torch.as_tensor(np.stack(Xv), dtype=f64)
@@ -210,15 +213,15 @@ def train_lm_batched(
     theta = torch.stack([initial_theta(H, int(s)) for s in seeds])
     eye = torch.eye(theta.shape[1], dtype=f64)
     mu = np.full(C, cfg.mu)
-    stops = [ValidationStop(cfg.max_fail) for _ in seeds]
-    logs = [TrainLog(extra={"mu0": cfg.mu, "jtj_dtype": cfg.jtj_dtype}) for _ in seeds]
+    stops = [ValidationStop(cfg.max_fail, cfg.plateau_window, cfg.plateau_tol) for _ in seeds]
+    logs = [TrainLog(extra={"mu0": cfg.mu, "ne_dtype": cfg.ne_dtype}) for _ in seeds]
     best = [theta[c].clone() for c in range(C)]
     gnorm = np.full(C, np.nan)
     solves = np.zeros(C, dtype=int)
     active = list(range(C))  # row r of theta/xa/... is network active[r]
     with torch.no_grad():
         for epoch in range(1, cfg.max_epochs + 1):
-            JtJ, Jte, sse = normal_equations(theta, xa, ya, H, cfg.chunk, jtj_dtype)
+            JtJ, Jte, sse_now = normal_equations(theta, xa, ya, H, cfg.chunk, ne_dtype)
             g = torch.linalg.norm(2.0 * Jte / n, dim=1).numpy()  # ∇ of the MSE (Eq. 5.19/5.20)
             reason = ["" for _ in active]
             for r, c in enumerate(active):
@@ -227,7 +230,6 @@ def train_lm_batched(
                     reason[r] = "min_grad"
             pending = [r for r in range(len(active)) if not reason[r]]
             accepted = np.zeros(len(active), dtype=bool)
-            sse_now = sse.clone()
             while pending:
                 idx = torch.as_tensor(pending, dtype=torch.long)
                 mus = torch.as_tensor(mu[[active[r] for r in pending]], dtype=f64)
@@ -262,11 +264,10 @@ def train_lm_batched(
                 lg.history_train.append(float(2.0 * sse_now[r] / n))
                 lg.history_val.append(float(val[r]))
                 tr[c], va[c] = lg.history_train[-1], val[r]
-                improved, fail = stops[c].step(float(val[r]), epoch)
+                improved, why = stops[c].step(float(val[r]), epoch)
                 if improved:
                     best[c] = theta[r].clone()
-                if fail:
-                    reason[r] = "max_fail"
+                reason[r] = why
             if on_epoch is not None:
                 on_epoch(epoch, tr, va)
             done = [r for r in range(len(active)) if reason[r]]

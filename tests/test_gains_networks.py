@@ -57,8 +57,8 @@ def test_numpy_mlp_equals_lm_forward() -> None:
     np.testing.assert_allclose(MLP(tuple(layers[0::2]), tuple(layers[1::2]))(x), net(x), atol=1e-12)
 
 
-@pytest.mark.parametrize("jtj_dtype", [torch.float64, torch.float32])
-def test_lm_analytic_jacobian_and_normal_equations_match_autodiff(jtj_dtype: torch.dtype) -> None:
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+def test_lm_analytic_jacobian_and_normal_equations_match_autodiff(dtype: torch.dtype) -> None:
     """Two networks at once (batched); the normal equations from the blocked buffer equal JᵀJ and
     Jᵀe of the autodiff Jacobian, whatever the chunking; float32 JᵀJ to float32 precision."""
     thetas = []
@@ -69,14 +69,14 @@ def test_lm_analytic_jacobian_and_normal_equations_match_autodiff(jtj_dtype: tor
     x = torch.as_tensor(np.random.default_rng(2).uniform(-1, 1, size=(2, 40, 2)))
     y = torch.as_tensor(np.random.default_rng(3).uniform(-1, 1, size=(2, 40)))
     J, o = lm.jacobian(theta, x, 16)
-    rtol = 1e-10 if jtj_dtype == torch.float64 else 1e-5
-    JtJ, Jte, sse = lm.normal_equations(theta, x, y, 16, chunk=7, jtj_dtype=jtj_dtype)
+    rtol = 1e-10 if dtype == torch.float64 else 1e-5
+    JtJ, Jte, sse = lm.normal_equations(theta, x, y, 16, chunk=7, dtype=dtype)
     for c in range(2):
         J_auto = torch.func.jacrev(lambda th, c=c: y[c] - lm.forward(th[None], x[c : c + 1], 16)[0])(theta[c])
         torch.testing.assert_close(J[c], J_auto, rtol=1e-10, atol=1e-12)
         e = y[c] - o[c]
         torch.testing.assert_close(JtJ[c], J_auto.T @ J_auto, rtol=rtol, atol=rtol)
-        torch.testing.assert_close(Jte[c], J_auto.T @ e, rtol=rtol, atol=rtol)
+        torch.testing.assert_close(Jte[c], J_auto.T @ e, rtol=1e-10, atol=1e-12)
         assert float(sse[c]) == pytest.approx(0.5 * float(e @ e), rel=1e-12)
 
 

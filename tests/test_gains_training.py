@@ -109,7 +109,9 @@ def _channel_splits(ds: dataset.Dataset) -> tuple[list, list, list, list]:
 @pytest.mark.parametrize("method", ["bp", "lm"])
 def test_batched_trainer_gives_the_fit_of_each_channel_alone(synth: dataset.Dataset, method: str) -> None:
     """Three channels trained as one batched model = each trained alone (same seeds): same epochs,
-    same stop, weights equal to float rounding."""
+    same stop, weights equal to float rounding.  (LM with float64 normal equations: a float32 JᵀJ
+    moves LM's steps by its rounding, batched or not — the next test checks that it does not
+    change the fit.)"""
     X, y, Xv, yv = _channel_splits(synth)
     seeds = [11, 12, 13]
     if method == "bp":
@@ -117,14 +119,24 @@ def test_batched_trainer_gives_the_fit_of_each_channel_alone(synth: dataset.Data
         alone = [train_bp(X[c], y[c], Xv[c], yv[c], BPConfig(max_epochs=8), seeds[c]) for c in range(3)]
         tol = 1e-4  # float32
     else:
-        batched = train_lm_batched(X, y, Xv, yv, LMConfig(max_epochs=8), seeds)
-        alone = [train_lm(X[c], y[c], Xv[c], yv[c], LMConfig(max_epochs=8), seeds[c]) for c in range(3)]
-        tol = 1e-5  # float32 JᵀJ blocks
+        cfg = LMConfig(max_epochs=8, ne_dtype="float64")
+        batched = train_lm_batched(X, y, Xv, yv, cfg, seeds)
+        alone = [train_lm(X[c], y[c], Xv[c], yv[c], cfg, seeds[c]) for c in range(3)]
+        tol = 1e-7
     for (wb, lb), (wa, la) in zip(batched, alone, strict=True):
         assert (lb.epochs, lb.stop_reason) == (la.epochs, la.stop_reason)
         np.testing.assert_allclose(lb.history_val, la.history_val, rtol=tol)
         for a, b in zip(wb, wa, strict=True):
             np.testing.assert_allclose(a, b, rtol=tol, atol=tol)
+
+
+def test_lm_float32_normal_equations_give_the_float64_fit(synth: dataset.Dataset) -> None:
+    X, y, Xv, yv = _channel_splits(synth)
+    fits = {}
+    for dt in ("float32", "float64"):
+        res = train_lm_batched(X, y, Xv, yv, LMConfig(max_epochs=60, ne_dtype=dt), [1, 2, 3])
+        fits[dt] = np.array([min(lg.history_val) for _, lg in res])
+    np.testing.assert_allclose(fits["float32"], fits["float64"], rtol=0.02)
 
 
 def test_bp_stopping_criteria_fire(synth: dataset.Dataset) -> None:
@@ -138,6 +150,20 @@ def test_bp_stopping_criteria_fire(synth: dataset.Dataset) -> None:
     assert log.extra["best_epoch"] == log.epochs - 2
     _, log = train_bp(Xtr, ytr, Xva, yva, BPConfig(max_epochs=50, lr=10.0, batch_size=2048), seed=0)
     assert log.stop_reason == "diverged" and log.epochs < 50
+
+
+def test_validation_stop_max_fail_and_plateau() -> None:
+    from gains.fit import ValidationStop
+
+    vs = ValidationStop(max_fail=3, plateau_window=0)
+    reasons = [vs.step(v, i + 1)[1] for i, v in enumerate([5.0, 4.0, 4.5, 4.2, 4.0])]
+    assert reasons == ["", "", "", "", "max_fail"] and vs.best_epoch == 2
+    vs = ValidationStop(max_fail=1000, plateau_window=10, plateau_tol=1e-3)
+    vals = [1.0 / (1 + i) for i in range(20)] + [0.049 * (1 - 1e-5 * i) for i in range(40)]
+    out = [vs.step(v, i + 1) for i, v in enumerate(vals)]
+    first = next(i for i, (_, why) in enumerate(out) if why)
+    assert out[first][1] == "plateau" and first == 20 + 10  # 10 epochs after the creep began
+    assert all(imp for imp, _ in out[: first + 1])  # still improving, by too little
 
 
 def test_lm_lowers_the_loss_and_stopping_criteria_fire(synth: dataset.Dataset) -> None:
