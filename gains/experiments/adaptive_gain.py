@@ -49,12 +49,12 @@ def gain_stats(k: np.ndarray, dist: np.ndarray) -> list[dict[str, float]]:
 
 
 def plot(label: str, t: np.ndarray, k: np.ndarray, dist: np.ndarray, path: Path) -> None:
-    import matplotlib
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(6, 2, figsize=(12, 14), gridspec_kw={"width_ratios": [3, 1]})
+    fig = Figure(figsize=(12, 14))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(6, 2, gridspec_kw={"width_ratios": [3, 1]})
     for i, ch in enumerate(CHANNELS):
         a, b = axes[i]
         a.plot(t, k[:, i], "b-", lw=1.0, label=f"k_{i + 1} ({ch})")
@@ -75,7 +75,6 @@ def plot(label: str, t: np.ndarray, k: np.ndarray, dist: np.ndarray, path: Path)
     )
     fig.tight_layout()
     fig.savefig(path, dpi=90)
-    plt.close(fig)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,17 +1,17 @@
-"""Which form of gradient descent with α = 0.001 (thesis 5.3) fits the gain: full batch or mini-batch?
+"""How the BP batch size changes the epochs (thesis 5.3: α = 0.001, batch not given), beside LM.
 
-    python -m gains.experiments.bp_convergence [--data gains/data/dataset.npz] [--n 70000]
-                                               [--channels x] [--epochs 1000] [--sgd-epochs 300]
-                                               [--out docs/figures]
+    python -m gains.experiments.bp_convergence [--data gains/data/digital.npz] [--n 700000]
+                                               [--batches 32,256,1024] [--epochs 30]
+                                               [--gd-epochs 1000] [--out docs/figures]
 
-For each channel, on the same first ``n`` training samples (and the first n·15/70 validation ones), the
-2-16-16-1 network trained by (a) full-batch gradient descent, α = 0.001, ``--epochs`` epochs
-(one step per epoch, MATLAB ``traingd``), (b) plain mini-batch SGD, α = 0.001, batches of 32,
-no momentum, ``--sgd-epochs`` epochs (the shipped ABPSMC trainer), (c) Adam, α = 0.001, batches
-of 4096, 100 epochs (a variant), and (d) LM (``gains.lm``, 100 epochs) for reference.  Validation
-early stopping is off so the whole curves show.  Writes ``bp_convergence.png`` (validation NMSE
-against epoch) and ``bp_convergence.json``; prints the final validation NMSE, epochs, optimizer
-steps and time of each.
+All six channels of the data set at once (the batched trainers), on the first ``n`` training
+samples (and the first n·15/70 validation ones): the 2-16-16-1 network by mini-batch gradient
+descent (Eq. 5.6 with α = 0.001 on Eq. 5.3's sum over each mini-batch — the shipped trainer) for
+each batch size, ``--epochs`` epochs; by full-batch gradient descent on the mean squared error,
+α = 0.001 (MATLAB ``traingd``), ``--gd-epochs``; and LM (``gains.lm``, ``--epochs``) for reference.
+Validation early stopping is off so the whole curves show.  Writes ``bp_convergence.png``
+(validation NMSE against epoch, one panel per channel) and ``bp_convergence.json``; prints, per
+run, the final validation NMSE of each channel, the CPU seconds per epoch and whether it diverged.
 """
 
 from __future__ import annotations
@@ -19,93 +19,116 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from gains import dataset
-from gains.bp import BPConfig, train_bp
+from gains.bp import BPConfig, train_bp_batched
 from gains.fit import fit_normalisation, normalised
-from gains.lm import LMConfig, train_lm
-from gains.train import DEFAULT_DATA
+from gains.lm import LMConfig, train_lm_batched
+from gains.train import data_path
+from quadlink.control.networks import CHANNELS
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", type=Path, default=DEFAULT_DATA)
-    ap.add_argument("--n", type=int, default=70_000)
-    ap.add_argument("--channels", default="x")
-    ap.add_argument("--epochs", type=int, default=1000, help="full-batch GD epochs")
-    ap.add_argument("--sgd-epochs", type=int, default=300, help="mini-batch SGD epochs")
+    ap.add_argument("--data", type=Path, default=data_path("digital"))
+    ap.add_argument("--n", type=int, default=700_000)
+    ap.add_argument("--batches", default="32,256,1024")
+    ap.add_argument("--epochs", type=int, default=30)
+    ap.add_argument("--gd-epochs", type=int, default=1000)
     ap.add_argument("--out", type=Path, default=Path("docs/figures"))
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     if not args.data.is_file():
         print(f"error: {args.data} not found (run `quadlink train` first or pass --data)", file=sys.stderr)
         return 2
+    try:
+        batches = [int(b) for b in args.batches.split(",")]
+    except ValueError:
+        print(f"error: --batches must be comma-separated integers, got {args.batches!r}", file=sys.stderr)
+        return 2
     ds = dataset.load(args.data)
-    chans = args.channels.split(",")
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, len(chans), figsize=(5 * len(chans), 4), squeeze=False)
-    res: dict[str, dict[str, object]] = {}
-    for ax, ch in zip(axes[0], chans, strict=True):
+    n_val = max(1, round(args.n * 15 / 70))  # the 70/15 ratio of the split
+    X, y, Xv, yv, var = [], [], [], [], []
+    for ch in CHANNELS:
         cd = ds.channels[ch]
         norm = fit_normalisation(cd)
-        Xtr, ytr = normalised(cd, norm, "train")
-        Xva, yva = normalised(cd, norm, "val")
-        Xtr, ytr = Xtr[: args.n], ytr[: args.n]
-        n_val = max(1, round(args.n * 15 / 70))  # the 70/15 ratio of the split
-        Xva, yva = Xva[:n_val], yva[:n_val]
-        var = float(np.var(yva))
-        data = (Xtr, ytr, Xva, yva)
-        runs = {
-            "full-batch GD α=0.001": (
-                train_bp,
-                BPConfig(max_epochs=args.epochs, optimizer="gd", max_fail=10**9),
-            ),
-            "mini-batch SGD α=0.001, batch 32 (shipped)": (
-                train_bp,
-                BPConfig(max_epochs=args.sgd_epochs, optimizer="sgd", batch_size=32, max_fail=10**9),
-            ),
-            "Adam α=0.001, batch 4096 (variant)": (
-                train_bp,
-                BPConfig(max_epochs=100, optimizer="adam", batch_size=4096, max_fail=10**9),
-            ),
-            "LM 2-16-1": (train_lm, LMConfig(max_epochs=100, max_fail=10**9)),
+        a, b = normalised(cd, norm, "train")
+        c, d = normalised(cd, norm, "val")
+        X.append(a[: args.n])
+        y.append(b[: args.n])
+        Xv.append(c[:n_val])
+        yv.append(d[:n_val])
+        var.append(float(np.var(d[:n_val])))
+    data = (X, y, Xv, yv)
+    seeds = [10 * c for c in range(len(CHANNELS))]
+    off = {"max_fail": 10**9, "plateau_window": 0}
+    runs: dict[str, tuple] = {
+        f"mini-batch GD α=0.001, batch {b}": (
+            train_bp_batched,
+            BPConfig(max_epochs=args.epochs, batch_size=b, **off),
+        )
+        for b in batches
+    }
+    runs["full-batch GD α=0.001 (traingd)"] = (
+        train_bp_batched,
+        BPConfig(max_epochs=args.gd_epochs, optimizer="gd", **off),
+    )
+    runs["LM 2-16-1"] = (train_lm_batched, LMConfig(max_epochs=args.epochs, **off))
+    res: dict[str, dict[str, object]] = {}
+    for label, (fn, cfg) in runs.items():
+        c0 = time.process_time()
+        out = fn(*data, cfg, seeds)
+        cpu = time.process_time() - c0
+        epochs = max(lg.epochs for _, lg in out)
+        nmse = {
+            ch: (np.asarray(lg.history_val) / v).tolist()
+            for ch, (_, lg), v in zip(CHANNELS, out, var, strict=True)
         }
-        res[ch] = {}
-        for label, (fn, cfg) in runs.items():
-            _, log = fn(*data, cfg, seed=0)
-            nmse = np.asarray(log.history_val) / var
-            ax.semilogy(np.arange(1, len(nmse) + 1), nmse, label=label)
-            steps = int(log.extra.get("steps", log.epochs))
-            res[ch][label] = {
-                "final_val_nmse": float(nmse[-1]),
-                "epochs": log.epochs,
-                "steps": steps,
-                "seconds": log.seconds,
-            }
-            print(
-                f"{ch:6s} {label:44s} epochs {log.epochs:5d}  steps {steps:8d}  "
-                f"final val NMSE {nmse[-1]:.4f}  {log.seconds:.1f} s",
-                flush=True,
-            )
+        res[label] = {
+            "val_nmse": nmse,
+            "final_val_nmse": {ch: h[-1] for ch, h in nmse.items()},
+            "stop": {ch: lg.stop_reason for ch, (_, lg) in zip(CHANNELS, out, strict=True)},
+            "epochs": epochs,
+            "cpu_s_per_epoch": cpu / max(epochs, 1),
+            "batch_size": getattr(cfg, "batch_size", None),
+        }
+        finals = " ".join(f"{ch} {v:.4f}" for ch, v in res[label]["final_val_nmse"].items())  # type: ignore[union-attr]
+        print(
+            f"{label:40s} {epochs:5d} epochs  {cpu / max(epochs, 1):7.2f} CPU s/epoch  val NMSE {finals}",
+            flush=True,
+        )
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(15, 8))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(2, 3)
+    for ax, ch in zip(axes.ravel(), CHANNELS, strict=True):
+        for label, r in res.items():
+            h = r["val_nmse"][ch]  # type: ignore[index]
+            ax.semilogy(np.arange(1, len(h) + 1), h, label=label)
         ax.set_xscale("log")
         ax.set_xlabel("epoch")
         ax.set_ylabel("validation NMSE (MSE / var k)")
-        ax.set_title(f"channel {ch}, n = {len(ytr)}")
+        ax.set_title(f"channel {ch}, n = {len(y[0])}")
         ax.grid(alpha=0.3, which="both")
-        ax.legend(fontsize=8)
+    axes[0, 0].legend(fontsize=7)
     fig.tight_layout()
     args.out.mkdir(parents=True, exist_ok=True)
     fig.savefig(args.out / "bp_convergence.png", dpi=80)
-    plt.close(fig)
-    (args.out / "bp_convergence.json").write_text(json.dumps(res, indent=1) + "\n")
+    summary = {k: {kk: vv for kk, vv in v.items() if kk != "val_nmse"} for k, v in res.items()}
+    summary["_config"] = {
+        "data": str(args.data),
+        "n": len(y[0]),
+        "epochs": args.epochs,
+        "gd_epochs": args.gd_epochs,
+    }
+    (args.out / "bp_convergence.json").write_text(json.dumps(summary, indent=1) + "\n")
     print(f"wrote {args.out / 'bp_convergence.png'}")
     return 0
 

@@ -1,14 +1,15 @@
 """Each network's k(e, ė) surface next to the adaptive law it learned (docs/gains.md).
 
-    python -m gains.experiments.gain_surfaces [--data gains/data/dataset.npz] [--out docs/figures]
+    python -m gains.experiments.gain_surfaces [--set digital|thesis] [--data FILE] [--out docs/figures]
 
 The adaptive law's k is not a function of (e, ė) alone (it low-pass filters |s| over time), so
 its "surface" is the mean target k in each cell of a 48×48 grid over the training range of the
-data set (cells with fewer than 5 samples blank).  Next to it: the shipped BP, LM and RBF
-networks evaluated by the flight-side numpy code on the same grid.  Writes
-``gain_surfaces.png``; prints per channel and method the RMS difference between network and
-binned law over the populated cells.  Without ``--data`` (or if the file is missing) a
-200 000-sample data set is regenerated with seed 0.
+data set (cells with fewer than 5 samples blank).  Next to it: the set's shipped BP, LM and RBF
+networks (``quadlink/control/weights/<set>``) evaluated by the flight-side numpy code on the same
+grid.  Writes ``gain_surfaces.png`` (digital) or ``gain_surfaces_thesis.png``; prints per channel
+and method the RMS difference between network and binned law over the populated cells.  The data
+default to the set's ``gains/data/<set>.npz``; if that is missing a 200 000-sample data set of
+the set is regenerated with seed 0.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from gains import dataset
-from gains.train import DEFAULT_DATA
+from gains.train import DEFAULT_OUT, data_path
 from quadlink.control.networks import CHANNELS, METHODS, load_gains
 
 UNITS = ("m", "m", "m", "rad", "rad", "rad")
@@ -39,21 +40,23 @@ def binned_law(X: np.ndarray, y: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", type=Path, default=DEFAULT_DATA)
+    ap.add_argument("--set", choices=tuple(dataset.SETS), default="digital")
+    ap.add_argument("--data", type=Path, default=None, help="data set (default gains/data/<set>.npz)")
     ap.add_argument("--out", type=Path, default=Path("docs/figures"))
     args = ap.parse_args(argv)
-    if args.data.is_file():
-        ds = dataset.load(args.data)
+    data = args.data or data_path(args.set)
+    if data.is_file():
+        ds = dataset.load(data)
     else:
-        print(f"{args.data} not found: regenerating 200000 samples/channel (seed 0)", file=sys.stderr)
-        ds = dataset.generate(dataset.DataConfig(samples=200_000, seed=0))
-    import matplotlib
+        print(f"{data} not found: regenerating 200000 samples/channel (seed 0)", file=sys.stderr)
+        ds = dataset.generate(dataset.set_config(args.set, samples=200_000, seed=0))
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    gains = {m: load_gains(m) for m in METHODS}
-    fig, axes = plt.subplots(6, 4, figsize=(14, 19), constrained_layout=True)
+    gains = {m: load_gains(m, DEFAULT_OUT / args.set / f"{m}.npz") for m in METHODS}
+    fig = Figure(figsize=(14, 19), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(6, 4)
     print(f"{'channel':8s} " + " ".join(f"{'RMS ' + m + '-law':>12s}" for m in METHODS))
     for i, ch in enumerate(CHANNELS):
         cd = ds.channels[ch]
@@ -80,11 +83,12 @@ def main(argv: list[str] | None = None) -> int:
             ax.set_ylabel(f"ė [{UNITS[i]}/s]", fontsize=8)
             ax.tick_params(labelsize=7)
         fig.colorbar(im, ax=axes[i, :].tolist(), shrink=0.9, label="k")
-    fig.suptitle("Modulation gain k(e, ė): adaptive law (mean target per cell) vs the shipped networks")
+    fig.suptitle(
+        f"Modulation gain k(e, ė), set {args.set}: adaptive law (mean target per cell) vs the networks"
+    )
     args.out.mkdir(parents=True, exist_ok=True)
-    path = args.out / "gain_surfaces.png"
+    path = args.out / ("gain_surfaces.png" if args.set == "digital" else f"gain_surfaces_{args.set}.png")
     fig.savefig(path, dpi=70)
-    plt.close(fig)
     print(f"wrote {path}")
     return 0
 

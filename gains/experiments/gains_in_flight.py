@@ -65,12 +65,12 @@ def main(argv: list[str] | None = None) -> int:
         print("error: --duration must be > 0 and --dist-scale >= 0", file=sys.stderr)
         return 2
     recs = fly_all(args.duration, args.dist_scale, args.seed)
-    import matplotlib
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(3, 2, figsize=(13, 10), sharex=True)
+    fig = Figure(figsize=(13, 10))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(3, 2, sharex=True)
     for i, ch in enumerate(CHANNELS):
         ax = axes[i % 3, i // 3]
         for c, rec in recs.items():
@@ -87,7 +87,6 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     png = args.out / "gains_in_flight.png"
     fig.savefig(png, dpi=80)
-    plt.close(fig)
     res = {c: summary(r) for c, r in recs.items()}
     res["_config"] = vars(args) | {"out": str(args.out)}
     (args.out / "gains_in_flight.json").write_text(json.dumps(res, indent=1) + "\n")

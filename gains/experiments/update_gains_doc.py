@@ -4,7 +4,7 @@
 
 Blocks and their sources (each produced by the command named in the block):
 
-* ``report``   ← gains/weights/report.md          (``quadlink train ...``, command inside)
+* ``report``   ← quadlink/control/weights/{digital,thesis}/report.md (``quadlink train``, command inside)
 * ``flight``   ← docs/figures/gains_in_flight.json (``python -m gains.experiments.gains_in_flight``)
 * ``bpconv``   ← docs/figures/bp_convergence.json  (``python -m gains.experiments.bp_convergence``)
 * ``bench``    ← docs/figures/bench_nets.json      (``python -m gains.bench_nets --json > ...``)
@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import re
 from pathlib import Path
 
@@ -25,13 +26,17 @@ FIG = ROOT / "docs" / "figures"
 
 
 def _report() -> str:
-    p = ROOT / "gains" / "weights" / "report.md"
-    if not p.is_file():
-        return "_gains/weights/report.md not found: run `quadlink train`._"
-    text = p.read_text().split("\n", 2)[-1]  # drop the title line
-    return "Source: `gains/weights/report.md` (written by the training run).\n" + text.replace(
-        "\n## ", "\n#### "
-    )
+    parts = []
+    for s in ("digital", "thesis"):
+        rel = f"quadlink/control/weights/{s}/report.md"
+        p = ROOT / rel
+        if not p.is_file():
+            parts.append(f"_{rel} not found: run `quadlink train --set {s}`._")
+            continue
+        title, text = p.read_text().split("\n", 1)
+        body = text.replace("\n## ", "\n##### ")
+        parts.append(f"#### {title.lstrip('# ')}\n\nSource: `{rel}` (written by the training run).\n{body}")
+    return "\n\n".join(parts)
 
 
 def _flight() -> str:
@@ -62,18 +67,23 @@ def _bpconv() -> str:
     if not p.is_file():
         return "_run `python -m gains.experiments.bp_convergence`._"
     d = json.loads(p.read_text())
+    cfg = d.pop("_config")
+    chans = list(next(iter(d.values()))["final_val_nmse"])
     lines = [
-        "Source: `python -m gains.experiments.bp_convergence` → `docs/figures/bp_convergence.json`.",
+        f"Source: `python -m gains.experiments.bp_convergence` ({cfg['n']} training samples per channel, "
+        f"{cfg['epochs']} epochs, full batch {cfg['gd_epochs']}) → `docs/figures/bp_convergence.json`.",
         "",
-        "| channel | method | epochs | optimizer steps | final validation NMSE | time [s] |",
-        "|---|---|---|---|---|---|",
+        "| run | epochs | CPU s / epoch (six channels) | "
+        + " | ".join(f"val NMSE {c}" for c in chans)
+        + " |",
+        "|---|---|---|" + "---|" * len(chans),
     ]
-    for ch, runs in d.items():
-        for label, r in runs.items():
-            lines.append(
-                f"| {ch} | {label} | {r['epochs']} | {r.get('steps', r['epochs'])} | "
-                f"{r['final_val_nmse']:.4f} | {r['seconds']:.1f} |"
-            )
+    for label, r in d.items():
+        cells = []
+        for c in chans:
+            v, stop = r["final_val_nmse"][c], r["stop"][c]
+            cells.append(f"{v:.4f}" if stop != "diverged" and math.isfinite(v) else "diverged")
+        lines.append(f"| {label} | {r['epochs']} | {r['cpu_s_per_epoch']:.2f} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
