@@ -9,8 +9,12 @@
   networks evaluated through torch (float64, ``torch.no_grad``, one sample), and their ratio;
 * ``controller_step_us[name]``: one full ``CascadeController.update`` for smc, asmc, abpsmc,
   almsmc, arbfsmc, arbfsmc-online;
-* ``bp_epoch_s`` / ``lm_epoch_s``: seconds per training epoch (full-batch GD step; one LM epoch =
-  normal equations + one trial solve/evaluation) on ``n_train`` samples, one thread.
+* training cost on ``n_train`` samples per channel, one thread, the shipped trainers: ``bp_epoch_s``
+  (one mini-batch epoch of one network), ``bp6_epoch_s`` (one epoch of the six channels as one
+  batched model) and ``bp_batched_speedup`` = 6 × bp_epoch_s / bp6_epoch_s; the same for LM
+  (``lm_epoch_s``, ``lm6_epoch_s``, ``lm_batched_speedup``; one LM epoch = normal equations + the
+  trial solves and evaluations); ``bp_gd_epoch_s`` (full-batch GD, one network).  Wall seconds of
+  this process, so a loaded machine inflates them; the ratios are measured in the same run.
 """
 
 from __future__ import annotations
@@ -116,23 +120,32 @@ def bench_networks(n_train: int = 700_000, repeat: int = 2000, training: bool = 
 def _bench_training(n: int) -> dict[str, Any]:
     import torch
 
-    from gains.bp import BPConfig, train_bp
-    from gains.lm import LMConfig, train_lm
+    from gains.bp import BPConfig, train_bp_batched
+    from gains.lm import LMConfig, train_lm_batched
 
     rng = np.random.default_rng(0)
-    X = rng.uniform(-1, 1, size=(n, 2))
-    y = np.tanh(2 * X[:, 0]) * np.cos(X[:, 1]) + 0.1 * rng.standard_normal(n)
-    Xv, yv = X[: n // 5], y[: n // 5]
+    X = [rng.uniform(-1, 1, size=(n, 2)) for _ in range(6)]
+    y = [np.tanh(2 * x[:, 0]) * np.cos(x[:, 1]) + 0.1 * rng.standard_normal(n) for x in X]
+    Xv, yv = [x[: n // 5] for x in X], [t[: n // 5] for t in y]
     res: dict[str, Any] = {"n_train": n, "threads": torch.get_num_threads()}
-    _, log = train_bp(X, y, Xv, yv, BPConfig(max_epochs=5, max_fail=100, optimizer="gd"), seed=0)
-    res["bp_epoch_s"] = log.seconds / log.epochs  # full-batch GD
-    sgd = BPConfig(max_epochs=1, max_fail=100, optimizer="sgd")
-    _, log = train_bp(X, y, Xv, yv, sgd, seed=0)
-    res["bp_sgd_epoch_s"] = log.seconds / log.epochs  # the shipped trainer: mini-batch SGD
-    res["bp_sgd_batch"] = sgd.batch_size
-    _, log = train_lm(X, y, Xv, yv, LMConfig(max_epochs=3, max_fail=100), seed=0)
-    res["lm_epoch_s"] = log.seconds / max(log.epochs, 1)
-    res["lm_solves_per_epoch"] = float(log.extra["solves"]) / max(log.epochs, 1)
+    off = {"max_fail": 100, "plateau_window": 0}
+
+    def epoch_s(fn: Any, cfg: Any, channels: int) -> tuple[float, Any]:
+        out = fn(X[:channels], y[:channels], Xv[:channels], yv[:channels], cfg, list(range(channels)))
+        lg = out[0][1]
+        return lg.seconds / max(lg.epochs, 1), lg
+
+    bp = BPConfig(max_epochs=1, **off)
+    res["bp_batch"] = bp.batch_size
+    res["bp_epoch_s"], _ = epoch_s(train_bp_batched, bp, 1)
+    res["bp6_epoch_s"], _ = epoch_s(train_bp_batched, bp, 6)
+    res["bp_batched_speedup"] = 6 * res["bp_epoch_s"] / res["bp6_epoch_s"]
+    res["bp_gd_epoch_s"], _ = epoch_s(train_bp_batched, BPConfig(max_epochs=3, optimizer="gd", **off), 1)
+    lm = LMConfig(max_epochs=2, **off)
+    res["lm_epoch_s"], lg = epoch_s(train_lm_batched, lm, 1)
+    res["lm_solves_per_epoch"] = float(lg.extra["solves"]) / max(lg.epochs, 1)
+    res["lm6_epoch_s"], _ = epoch_s(train_lm_batched, lm, 6)
+    res["lm_batched_speedup"] = 6 * res["lm_epoch_s"] / res["lm6_epoch_s"]
     return res
 
 
@@ -160,11 +173,13 @@ def main(argv: list[str] | None = None) -> int:
     for n, v in res["controller_step_us"].items():
         print(f"  {n:<28} {v:8.1f}")
     if "bp_epoch_s" in res:
-        print(
-            f"training epoch on {res['n_train']} samples, {res['threads']} thread: "
-            f"BP {res['bp_epoch_s']:.3f} s, LM {res['lm_epoch_s']:.3f} s "
-            f"({res['lm_solves_per_epoch']:.1f} solves/epoch)"
-        )
+        print(f"training epoch on {res['n_train']} samples/channel, {res['threads']} thread [s]:")
+        for m in ("bp", "lm"):
+            print(
+                f"  {m.upper()}  one network {res[f'{m}_epoch_s']:.3f}, six channels batched "
+                f"{res[f'{m}6_epoch_s']:.3f}, speed-up of batching {res[f'{m}_batched_speedup']:.2f}"
+            )
+        print(f"  BP full-batch GD, one network {res['bp_gd_epoch_s']:.3f}")
     return 0
 
 

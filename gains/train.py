@@ -59,6 +59,7 @@ BP_OPTIMIZER_NOTES = {
     ),
     "gd": lambda b: "full-batch gradient descent on the mean squared error, lr 0.001 (MATLAB traingd)",
 }
+LOG_EVERY = 50  # epochs between the workers' progress lines
 #: Relative cost of one job per method (orders the job queue: longest first).
 _COST = {"lm": 3.0, "bp": 2.0, "rbf": 1.0}
 
@@ -138,6 +139,8 @@ def _epoch_bar(desc: str, total: int, n: int, enabled: bool) -> tuple[Any, Any]:
         bar.update(epoch - bar.n)
         if live.any():
             bar.set_postfix_str(f"{int(live.sum())}/{n} training, val MSE {np.nanmax(va):.3g}", refresh=False)
+        if epoch % LOG_EVERY == 0:  # a trace for runs without a terminal
+            log.info("  %s: epoch %d, %d/%d networks still training", desc, epoch, int(live.sum()), n)
 
     return bar, on_epoch
 
@@ -148,6 +151,8 @@ def train_job(job: tuple[str, str, str, dict[str, Any]]) -> dict[str, Any]:
     import torch
 
     torch.set_num_threads(1)
+    if not logging.getLogger().handlers:  # a spawned worker: same format as the command's
+        logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
     set_name, method, path, opts = job
     t0 = time.perf_counter()
     data = ds_mod.load(Path(path))

@@ -102,17 +102,19 @@ def _bench() -> str:
         lines.append(f"| {m} | {v:.1f} | {d['torch_eval_us'][m]:.1f} | {d['torch_over_numpy'][m]:.2f} |")
     lines += ["", "| controller | one controller step [µs] |", "|---|---|"]
     lines += [f"| {n} | {v:.1f} |" for n, v in d["controller_step_us"].items()]
-    if "bp_epoch_s" in d:
-        sgd = (
-            f"BP (mini-batch SGD, batch {d['bp_sgd_batch']}) {d['bp_sgd_epoch_s']:.3f} s/epoch, "
-            if "bp_sgd_epoch_s" in d
-            else ""
-        )
+    if "bp6_epoch_s" in d:
         lines += [
             "",
-            f"Training cost on {d['n_train']} samples, {d['threads']} thread: {sgd}BP (full-batch GD) "
-            f"{d['bp_epoch_s']:.3f} s/epoch, LM {d['lm_epoch_s']:.3f} s/epoch "
-            f"({d['lm_solves_per_epoch']:.1f} solves/epoch).",
+            f"Training cost per epoch on {d['n_train']} samples per channel, {d['threads']} thread "
+            "(wall seconds of the benchmark process):",
+            "",
+            "| trainer | one network [s] | six channels batched [s] | speed-up of batching |",
+            "|---|---|---|---|",
+            f"| BP, mini-batch {d['bp_batch']} | {d['bp_epoch_s']:.3f} | {d['bp6_epoch_s']:.3f} | "
+            f"{d['bp_batched_speedup']:.2f} |",
+            f"| LM ({d['lm_solves_per_epoch']:.1f} solves/epoch) | {d['lm_epoch_s']:.3f} | "
+            f"{d['lm6_epoch_s']:.3f} | {d['lm_batched_speedup']:.2f} |",
+            f"| BP full-batch GD | {d['bp_gd_epoch_s']:.3f} | — | — |",
         ]
     return "\n".join(lines)
 
