@@ -42,13 +42,21 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 
-from gains.fit import PLATEAU_TOL, PLATEAU_WINDOW, TrainLog, ValidationStop
+from gains.fit import (
+    PLATEAU_TOL,
+    PLATEAU_WINDOW,
+    EpochCallback,
+    TrainLog,
+    ValidationStop,
+    single_network,
+    stack_splits,
+)
 
 log = logging.getLogger(__name__)
 
@@ -205,9 +213,6 @@ def _norms(grads: list[torch.Tensor]) -> np.ndarray:
     return torch.sqrt(total).numpy()
 
 
-EpochCallback = Callable[[int, np.ndarray, np.ndarray], None]
-
-
 def train_bp_batched(
     X: Sequence[np.ndarray],
     y: Sequence[np.ndarray],
@@ -226,16 +231,9 @@ def train_bp_batched(
     step), history_val[i] the validation MSE after the epoch."""
     t0 = time.perf_counter()
     C = len(seeds)
-    if not (len(X) == len(y) == len(Xv) == len(yv) == C) or C == 0:
-        raise ValueError("need one training and one validation split per seed")
     f32 = torch.float32
-    xt = torch.as_tensor(np.stack(X), dtype=f32)
-    yt = torch.as_tensor(np.stack(y), dtype=f32)
-    xv = torch.as_tensor(np.stack(Xv), dtype=f32)
-    yvt = torch.as_tensor(np.stack(yv), dtype=f32)
+    xt, yt, xv, yvt = stack_splits(X, y, Xv, yv, C, f32)
     n = xt.shape[1]
-    if n == 0 or xv.shape[1] == 0:
-        raise ValueError("empty training or validation split")
     sizes = (2, *cfg.hidden, 1)
     A = stack_params([init_mlp(sizes, int(s), f32) for s in seeds])
     gens = [torch.Generator().manual_seed(int(s) + 1) for s in seeds]
@@ -322,15 +320,4 @@ def _rows(A: list[torch.Tensor], rows: list[int]) -> list[torch.Tensor]:
     return [a.index_select(0, idx) for a in A]
 
 
-def train_bp(
-    Xtr: np.ndarray,
-    ytr: np.ndarray,
-    Xva: np.ndarray,
-    yva: np.ndarray,
-    cfg: BPConfig,
-    seed: int,
-    on_epoch: Callable[[int, float, float], None] | None = None,
-) -> tuple[list[np.ndarray], TrainLog]:
-    """One network: :func:`train_bp_batched` with C = 1 (the same code path)."""
-    cb = None if on_epoch is None else (lambda e, tr, va: on_epoch(e, float(tr[0]), float(va[0])))
-    return train_bp_batched([Xtr], [ytr], [Xva], [yva], cfg, [seed], cb)[0]
+train_bp = single_network(train_bp_batched)

@@ -7,8 +7,9 @@ errors in the gain's own units after the flight-side clamp, i.e. on exactly what
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -89,6 +90,50 @@ def binned_floor(cd: ChannelData, norm: Normalisation, bins: int = 48) -> float:
     mean = np.where(cnt > 0, sums / np.maximum(cnt, 1), float(np.mean(cd.y_train)))
     err = mean[cell(cd.X_test)] - cd.y_test
     return float(np.mean(err * err))
+
+
+#: ``on_epoch(epoch, train_mse (C,), val_mse (C,))`` of the batched trainers (NaN: stopped network).
+EpochCallback = Callable[[int, np.ndarray, np.ndarray], None]
+
+
+def stack_splits(
+    X: Sequence[np.ndarray],
+    y: Sequence[np.ndarray],
+    Xv: Sequence[np.ndarray],
+    yv: Sequence[np.ndarray],
+    n_nets: int,
+    dtype: Any,
+) -> tuple[Any, Any, Any, Any]:
+    """C networks' training and validation splits (same N each) → torch tensors (C, N, 2), (C, N),
+    (C, Nv, 2), (C, Nv) of ``dtype``; one-line ValueError for mismatched or empty splits."""
+    import torch
+
+    if not (len(X) == len(y) == len(Xv) == len(yv) == n_nets) or n_nets == 0:
+        raise ValueError("need one training and one validation split per seed")
+    out = tuple(torch.as_tensor(np.stack(a), dtype=dtype) for a in (X, y, Xv, yv))
+    if out[0].shape[1] == 0 or out[2].shape[1] == 0:
+        raise ValueError("empty training or validation split")
+    return out  # type: ignore[return-value]
+
+
+def single_network(batched: Callable[..., list[tuple[Any, TrainLog]]]) -> Callable[..., tuple[Any, TrainLog]]:
+    """The one-network form of a batched trainer: ``f(Xtr, ytr, Xva, yva, cfg, seed, on_epoch=None)
+    → (parameters, log)``, the batched code with C = 1 (``on_epoch(epoch, train, val)`` floats)."""
+
+    def one(
+        Xtr: np.ndarray,
+        ytr: np.ndarray,
+        Xva: np.ndarray,
+        yva: np.ndarray,
+        cfg: Any,
+        seed: int,
+        on_epoch: Callable[[int, float, float], None] | None = None,
+    ) -> tuple[Any, TrainLog]:
+        cb = None if on_epoch is None else (lambda e, tr, va: on_epoch(e, float(tr[0]), float(va[0])))
+        return batched([Xtr], [ytr], [Xva], [yva], cfg, [seed], cb)[0]
+
+    one.__doc__ = f"One network: :func:`{batched.__name__}` with C = 1 (the same code path)."
+    return one
 
 
 @dataclass

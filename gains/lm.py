@@ -32,14 +32,22 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 
 from gains.bp import init_mlp
-from gains.fit import PLATEAU_TOL, PLATEAU_WINDOW, TrainLog, ValidationStop
+from gains.fit import (
+    PLATEAU_TOL,
+    PLATEAU_WINDOW,
+    EpochCallback,
+    TrainLog,
+    ValidationStop,
+    single_network,
+    stack_splits,
+)
 
 log = logging.getLogger(__name__)
 
@@ -183,9 +191,6 @@ def initial_theta(H: int, seed: int) -> torch.Tensor:
     return torch.cat([W1.reshape(-1), b1, W2.reshape(-1), b2])
 
 
-EpochCallback = Callable[[int, np.ndarray, np.ndarray], None]
-
-
 def train_lm_batched(
     X: Sequence[np.ndarray],
     y: Sequence[np.ndarray],
@@ -199,17 +204,10 @@ def train_lm_batched(
     t0 = time.perf_counter()
     H = cfg.hidden
     C = len(seeds)
-    if not (len(X) == len(y) == len(Xv) == len(yv) == C) or C == 0:
-        raise ValueError("need one training and one validation split per seed")
     f64 = torch.float64
     ne_dtype = torch.float32 if cfg.ne_dtype == "float32" else f64
-    xa = torch.as_tensor(np.stack(X), dtype=f64)
-    ya = torch.as_tensor(np.stack(y), dtype=f64)
-    xva = torch.as_tensor(np.stack(Xv), dtype=f64)
-    yva = torch.as_tensor(np.stack(yv), dtype=f64)
+    xa, ya, xva, yva = stack_splits(X, y, Xv, yv, C, f64)
     n = xa.shape[1]
-    if n == 0 or xva.shape[1] == 0:
-        raise ValueError("empty training or validation split")
     theta = torch.stack([initial_theta(H, int(s)) for s in seeds])
     eye = torch.eye(theta.shape[1], dtype=f64)
     mu = np.full(C, cfg.mu)
@@ -296,15 +294,4 @@ def train_lm_batched(
     return out
 
 
-def train_lm(
-    Xtr: np.ndarray,
-    ytr: np.ndarray,
-    Xva: np.ndarray,
-    yva: np.ndarray,
-    cfg: LMConfig,
-    seed: int,
-    on_epoch: Callable[[int, float, float], None] | None = None,
-) -> tuple[list[np.ndarray], TrainLog]:
-    """One network: :func:`train_lm_batched` with C = 1 (the same code path)."""
-    cb = None if on_epoch is None else (lambda e, tr, va: on_epoch(e, float(tr[0]), float(va[0])))
-    return train_lm_batched([Xtr], [ytr], [Xva], [yva], cfg, [seed], cb)[0]
+train_lm = single_network(train_lm_batched)
