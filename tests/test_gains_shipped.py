@@ -162,6 +162,30 @@ def test_digital_network_controllers_fly_in_process_with_bounded_gains(ctrl: str
     assert np.all(rec.gains >= lo - 1e-12) and np.all(rec.gains <= hi + 1e-12)
 
 
+def test_thesis_network_controller_flies_the_thesis_conditions_with_gains_near_eta() -> None:
+    """ALMSMC with the thesis set, thesis preset, thesis suite's vehicle, 1e-4 s (1 s of flight)."""
+    from gains.inprocess import simulate
+    from gains.scenarios import THESIS_SUITE_SCENARIO as sc
+
+    path = ROOT / "thesis" / "lm.npz"
+    rec = simulate(
+        "almsmc",
+        "thesis",
+        vehicle_params=sc.vehicle_params(),
+        sim_config=sc.sim_config(1),
+        control_period=1e-4,
+        duration=1.0,
+        preset="thesis",
+        controller_kw={"weights": str(path)},
+        log_disturbance=False,
+    )
+    nets = load_networks("lm", path)
+    lo = np.array([nets[ch][1].k_min for ch in CHANNELS])
+    hi = np.array([nets[ch][1].k_max for ch in CHANNELS])
+    assert np.all(np.isfinite(rec.state)) and np.all((rec.gains >= lo) & (rec.gains <= hi))
+    assert np.allclose(lo, 0.9) and np.all(hi < 0.9 * 1.01)  # Table 4.3's law keeps k at η = 0.9
+
+
 def test_weights_dir_override(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     from quadlink.control.networks import WeightsError
 
