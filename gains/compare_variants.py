@@ -28,15 +28,14 @@ controllers with it) is formed from those runs in the analysis, as a labelled va
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from quadlink.control.params import CHANNELS
+from quadlink.control.params import TABLE_4_3_MU
 
 #: Table 4.3's μ₁..μ₆ (x, y, z, φ, θ, ψ) [1/s].
-MU_TABLE_4_3: tuple[float, ...] = (8.0, 0.0, 0.0, 0.0025, 0.0025, 0.00025)
+MU_TABLE_4_3: tuple[float, ...] = TABLE_4_3_MU
 MU_CHOICES: tuple[str, ...] = ("zero", "table4.3")
 #: μ of the preset as it is (the thesis suite: Table 4.2 for SMC, Table 4.3 for the adaptive ones).
 MU_PRESET = "preset"
@@ -203,67 +202,21 @@ def thesis_variants(
 
 
 def gain_limits(model: Any, params: Any, rate: float, family: str = "asmc") -> tuple[float, ...]:
-    """Per-channel k_max [channel units] for the β, μ, ε of ``family``: ``quadlink.control.limits.
-    physical_gain_limits`` when the control package has it; else the authority of the nominal
-    vehicle (g·tan(max tilt) for x, y; full thrust − weight for z; torque/inertia for φ, θ, ψ)
-    capped by the no-ringing discrete-time condition T·(μ + k/ε) ≤ 1 of each channel."""
-    try:
-        from quadlink.control.limits import physical_gain_limits  # type: ignore[import-not-found]
-    except ModuleNotFoundError:
-        physical_gain_limits = None
-    if physical_gain_limits is not None:
-        return tuple(float(g.k_max) for g in physical_gain_limits(model, params, rate, family))
-    from quadlink.control.cascade import input_limits
+    """Per-channel k_max [channel units] for the β, μ, ε of ``family``
+    (``quadlink.control.limits.physical_gain_limits``: tilt, thrust and torque authority, the
+    cascade's separation and the discrete-time bound)."""
+    from quadlink.control.limits import physical_gain_limits
 
-    channels = params.smc if family == "smc" else params.asmc
-    u1, u2, u3, u4 = input_limits(model)
-    authority = (
-        model.g * math.tan(params.max_tilt),
-        model.g * math.tan(params.max_tilt),
-        u1 / model.mass - model.g,
-        u2 / model.Ix,
-        u3 / model.Iy,
-        u4 / model.Iz,
-    )
-    period = 1.0 / rate
-    return tuple(
-        min(a, max(c.eps * (1.0 / period - c.mu), 0.0)) for a, c in zip(authority, channels, strict=True)
-    )
-
-
-class _ScaledGain:
-    """A modulation gain scaled by ``scale`` (offline network output scale, older parameter API)."""
-
-    def __init__(self, inner: Any, scale: float) -> None:
-        self.inner, self.scale = inner, scale
-
-    def reset(self) -> None:
-        self.inner.reset()
-
-    def update(self, t: float, dt: float, e: float, edot: float, s: float, u_l: float) -> float:
-        return self.scale * self.inner.update(t, dt, e, edot, s, u_l)
+    return tuple(float(g.k_max) for g in physical_gain_limits(model, params, rate, family))
 
 
 def weights_file(weight_set: str, method: str) -> Path | None:
     """The network file of a weight set ("digital", "thesis": ``quadlink/control/weights/<set>/``),
     or None when not shipped."""
-    from quadlink.control import networks
+    from quadlink.control.networks import weights_dir
 
-    weights_dir = getattr(networks, "weights_dir", None)
-    if weights_dir is not None:
-        p = weights_dir(weight_set) / f"{method}.npz"
-    elif weight_set == "digital":
-        p = networks.default_weights_dir() / f"{method}.npz"
-    else:
-        p = Path(networks.__file__).resolve().parent / "weights" / weight_set / f"{method}.npz"
+    p = weights_dir(weight_set) / f"{method}.npz"
     return p if p.is_file() else None
-
-
-def has_params_api() -> bool:
-    """Whether ``quadlink.control.params`` has the parameter-file API (ControllerParams)."""
-    from quadlink.control import params
-
-    return hasattr(params, "ControllerParams")
 
 
 def variant_params(v: Variant, rate: float, model: Any = None) -> Any:
@@ -272,7 +225,6 @@ def variant_params(v: Variant, rate: float, model: Any = None) -> Any:
     ``asmc.tracking.k_max`` from ``physical_gain_limits`` (``k_max="physical"``), then the knob
     (``ControllerParams.scaled(controller, level)``)."""
     from quadlink._toml import tomllib
-
     from quadlink.control.params import TABLE_4_3_MU, get_preset, params_from_mapping
     from quadlink.model import NominalModel
 
@@ -313,12 +265,13 @@ def weight_set_of(v: Variant, rate: float = 250.0) -> str:
     """The network weight set ``v`` flies ("digital" | "thesis")."""
     if v.weights is not None:
         return v.weights
-    if has_params_api():
-        return str(variant_params(v, rate).networks.weights)
-    return "digital"
+    return str(variant_params(v, rate).networks.weights)
 
 
-def _build_with_params(v: Variant, rate: float, model: Any) -> Any:
+def build(v: Variant, rate: float, model: Any = None) -> Any:
+    """The controller of ``v`` for control at ``rate`` [Hz] with the nominal ``model`` (default
+    Table 4.1).  Raises ValueError (one line) when it cannot be built (unknown controller,
+    weights not shipped, bad parameter file)."""
     from quadlink.control import make_controller
     from quadlink.model import NominalModel
 
@@ -330,84 +283,6 @@ def _build_with_params(v: Variant, rate: float, model: Any) -> Any:
         for law, km in zip(ctrl.laws, gain_limits(model, p, rate, "asmc"), strict=True):
             gp = law.gain.params
             law.gain.params = dataclasses.replace(gp, k_max=max(km, gp.eta))
-    return ctrl
-
-
-def build(v: Variant, rate: float, model: Any = None) -> Any:
-    """The controller of ``v`` for control at ``rate`` [Hz] with the nominal ``model`` (default
-    Table 4.1).  Raises ValueError (one line) when it cannot be built (unknown controller,
-    weights not shipped, bad parameter file)."""
-    if has_params_api():
-        return _build_with_params(v, rate, model)
-    # --- until quadlink.control has ControllerParams: the preset objects of the older API
-    from quadlink.control import make_controller
-    from quadlink.control.cascade import CascadeController
-    from quadlink.control.factory import controller_registry
-    from quadlink.control.params import get_preset
-    from quadlink.model import NominalModel
-
-    model = model or NominalModel()
-    if v.params_text is not None:
-        raise ValueError(
-            f"--params {v.params_name}: this checkout has no quadlink.control.params.load_params"
-        )
-    reg = controller_registry()
-    if v.controller not in reg:
-        raise ValueError(f"unknown controller {v.controller!r}; valid: {', '.join(reg)}")
-    if v.knob == "gain_scale":  # STSMC, SE(3): their own parameters
-        return make_controller(v.controller, model, v.preset)
-    p = get_preset(v.preset)
-    if v.mu in MU_CHOICES:
-        mus = MU_TABLE_4_3 if v.mu == "table4.3" else (0.0,) * 6
-        p = dataclasses.replace(
-            p,
-            smc=tuple(dataclasses.replace(c, mu=m) for c, m in zip(p.smc, mus, strict=True)),
-            asmc=tuple(dataclasses.replace(c, mu=m) for c, m in zip(p.asmc, mus, strict=True)),
-        )
-    builder, family = reg[v.controller]
-    channels = p.smc if family == "smc" else p.asmc
-    kmax = gain_limits(model, p, rate, family)
-    kw: dict[str, Any] = {}
-    if v.controller == "asmc" and v.law:
-        kw["law"] = v.law
-    if v.controller in ("abpsmc", "almsmc", "arbfsmc", "arbfsmc-online"):
-        from quadlink.control.networks import CONTROLLERS
-
-        f = weights_file(v.weights or "digital", CONTROLLERS[v.controller])
-        if f is None:
-            raise ValueError(f"weight set {v.weights!r} has no {CONTROLLERS[v.controller]}.npz")
-        kw["weights"] = str(f)
-    level = v.level
-    if v.knob == "k_scale":  # the fixed gain is the knob itself: not capped (beyond the limits it saturates)
-        p = dataclasses.replace(p, k_smc=tuple(level * k for k in p.k_smc))
-    elif v.knob == "zeta_scale" or (v.controller == "asmc" and v.k_max == "physical"):
-        scale = level if v.knob == "zeta_scale" else 1.0
-        p = dataclasses.replace(
-            p,
-            tracking_law=tuple(
-                dataclasses.replace(q, zeta2=scale * q.zeta2, k_max=max(km, q.k_min))
-                for q, km in zip(p.tracking_law, kmax, strict=True)
-            ),
-        )
-    elif v.knob == "gamma_scale":
-        kw["gamma_scale"] = level
-    gains = [builder(i, ch, p, model, **kw) for i, ch in enumerate(CHANNELS)]
-    if v.controller == "arbfsmc-online" and v.k_max == "physical":
-        for g, km in zip(gains, kmax, strict=True):
-            g.params = dataclasses.replace(g.params, k_max=max(km, g.params.eta))
-    if v.knob == "output_scale":
-        gains = [_ScaledGain(g, level) for g in gains]
-    ctrl = CascadeController(
-        model,
-        channels,
-        gains,
-        cmd_filter_wn=p.cmd_filter_wn if v.cmd_filter_wn is None else v.cmd_filter_wn,
-        max_tilt=p.max_tilt,
-        u1_min_frac=p.u1_min_frac,
-        name=v.controller,
-    )
-    if not v.input_clamp:
-        ctrl.limits = (math.inf,) * 4  # no controller saturation (U1 still >= 0)
     return ctrl
 
 

@@ -7,10 +7,9 @@ errors in the gain's own units after the flight-side clamp, i.e. on exactly what
 
 from __future__ import annotations
 
-import sys
-import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -93,6 +92,50 @@ def binned_floor(cd: ChannelData, norm: Normalisation, bins: int = 48) -> float:
     return float(np.mean(err * err))
 
 
+#: ``on_epoch(epoch, train_mse (C,), val_mse (C,))`` of the batched trainers (NaN: stopped network).
+EpochCallback = Callable[[int, np.ndarray, np.ndarray], None]
+
+
+def stack_splits(
+    X: Sequence[np.ndarray],
+    y: Sequence[np.ndarray],
+    Xv: Sequence[np.ndarray],
+    yv: Sequence[np.ndarray],
+    n_nets: int,
+    dtype: Any,
+) -> tuple[Any, Any, Any, Any]:
+    """C networks' training and validation splits (same N each) → torch tensors (C, N, 2), (C, N),
+    (C, Nv, 2), (C, Nv) of ``dtype``; one-line ValueError for mismatched or empty splits."""
+    import torch
+
+    if not (len(X) == len(y) == len(Xv) == len(yv) == n_nets) or n_nets == 0:
+        raise ValueError("need one training and one validation split per seed")
+    out = tuple(torch.as_tensor(np.stack(a), dtype=dtype) for a in (X, y, Xv, yv))
+    if out[0].shape[1] == 0 or out[2].shape[1] == 0:
+        raise ValueError("empty training or validation split")
+    return out  # type: ignore[return-value]
+
+
+def single_network(batched: Callable[..., list[tuple[Any, TrainLog]]]) -> Callable[..., tuple[Any, TrainLog]]:
+    """The one-network form of a batched trainer: ``f(Xtr, ytr, Xva, yva, cfg, seed, on_epoch=None)
+    → (parameters, log)``, the batched code with C = 1 (``on_epoch(epoch, train, val)`` floats)."""
+
+    def one(
+        Xtr: np.ndarray,
+        ytr: np.ndarray,
+        Xva: np.ndarray,
+        yva: np.ndarray,
+        cfg: Any,
+        seed: int,
+        on_epoch: Callable[[int, float, float], None] | None = None,
+    ) -> tuple[Any, TrainLog]:
+        cb = None if on_epoch is None else (lambda e, tr, va: on_epoch(e, float(tr[0]), float(va[0])))
+        return batched([Xtr], [ytr], [Xva], [yva], cfg, [seed], cb)[0]
+
+    one.__doc__ = f"One network: :func:`{batched.__name__}` with C = 1 (the same code path)."
+    return one
+
+
 @dataclass
 class TrainLog:
     """What a trainer did: epochs run, wall time [s], why it stopped, loss history (normalised MSE)."""
@@ -105,46 +148,48 @@ class TrainLog:
     extra: dict[str, float | str] = field(default_factory=dict)
 
 
-class ValidationStop:
-    """MATLAB-style early stopping: count epochs whose validation error does not improve on the best
-    so far; stop at ``max_fail`` consecutive ones; the best-validation parameters are kept."""
+#: The plateau rule of :class:`ValidationStop`: stop when the best validation error has improved by
+#: less than PLATEAU_TOL (relative) over the last PLATEAU_WINDOW epochs.
+PLATEAU_WINDOW = 50
+PLATEAU_TOL = 1e-3
 
-    def __init__(self, max_fail: int = 6) -> None:
+
+class ValidationStop:
+    """Early stopping on the validation error, checked once per epoch.
+
+    * ``max_fail`` (MATLAB's validation checks): ``max_fail`` consecutive epochs whose validation
+      error does not improve on the best so far;
+    * ``plateau``: the best validation error has improved by less than ``plateau_tol`` (relative)
+      over the last ``plateau_window`` epochs — at that rate another 1000 epochs would gain less
+      than 1000/window × tol (2 % with the defaults).  A safety net for fits whose validation
+      error creeps down too slowly for ``max_fail`` to fire; ``plateau_window=0`` turns it off.
+
+    The best-validation parameters are the ones kept (the trainers' job)."""
+
+    def __init__(
+        self, max_fail: int = 6, plateau_window: int = PLATEAU_WINDOW, plateau_tol: float = PLATEAU_TOL
+    ) -> None:
         self.max_fail = max_fail
+        self.window = plateau_window
+        self.tol = plateau_tol
         self.best = float("inf")
         self.fails = 0
         self.best_epoch = 0
+        self.best_history: list[float] = []
 
-    def step(self, val: float, epoch: int) -> tuple[bool, bool]:
-        """→ (improved, stop)."""
-        if val < self.best:
+    def step(self, val: float, epoch: int) -> tuple[bool, str]:
+        """→ (improved, reason to stop: "" | "max_fail" | "plateau")."""
+        improved = val < self.best
+        if improved:
             self.best, self.fails, self.best_epoch = val, 0, epoch
-            return True, False
-        self.fails += 1
-        return False, self.fails >= self.max_fail
-
-
-class Progress:
-    """A one-line progress display on stderr (tqdm is not required)."""
-
-    def __init__(self, label: str, total: int, enabled: bool = True, every: float = 1.0) -> None:
-        self.label, self.total, self.enabled, self.every = label, total, enabled, every
-        self.t0 = time.perf_counter()
-        self.last = 0.0
-
-    def update(self, n: int, info: str = "", force: bool = False) -> None:
-        if not self.enabled:
-            return
-        now = time.perf_counter()
-        if not force and now - self.last < self.every and n < self.total:
-            return
-        self.last = now
-        pct = 100.0 * n / max(self.total, 1)
-        sys.stderr.write(f"\r{self.label}: {n}/{self.total} ({pct:5.1f}%) {now - self.t0:6.1f}s {info}   ")
-        sys.stderr.flush()
-
-    def close(self, info: str = "") -> None:
-        if self.enabled:
-            self.update(self.total if not info else self.total, info, force=True)
-            sys.stderr.write("\n")
-            sys.stderr.flush()
+        else:
+            self.fails += 1
+        self.best_history.append(self.best)
+        if self.fails >= self.max_fail:
+            return improved, "max_fail"
+        w = self.window
+        if w and len(self.best_history) > w:
+            old = self.best_history[-1 - w]
+            if old - self.best < self.tol * old:
+                return improved, "plateau"
+        return improved, ""

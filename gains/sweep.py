@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from gains.compare_variants import Variant, build, has_params_api, variant_params
+from gains.compare_variants import Variant, build, variant_params
 from gains.scenarios import SCENARIOS, Scenario, write_vehicle_file
 
 log = logging.getLogger(__name__)
@@ -156,39 +156,16 @@ class _Watch:
     def __init__(self, vehicle: Any) -> None:
         self.vehicle = vehicle
         self.peak = np.zeros(6)
-        self._dist = getattr(vehicle, "disturbance_now", None)
 
     def __call__(self, tau: float, obs: Any, ref: Any, out: Any) -> None:
-        if self._dist is not None:
-            np.maximum(self.peak, np.abs(self._dist()), out=self.peak)
+        np.maximum(self.peak, np.abs(self.vehicle.disturbance_now()), out=self.peak)
 
 
 def make_port(vehicle: Any, period: float, sensor_noise: float, seed: int) -> Any:
-    """The in-process plant port: ``sim_vehicle.inprocess.InProcessPort`` (the vehicle's own, with
-    crash and outcome information) when installed, else ``gains.inprocess.InProcessPort``."""
-    try:
-        from sim_vehicle.inprocess import InProcessPort  # type: ignore[import-not-found]
-    except ModuleNotFoundError:
-        from gains.inprocess import InProcessPort
+    """The vehicle's in-process port (actuator output; crash and outcome information)."""
+    from sim_vehicle.inprocess import InProcessPort
 
-        return InProcessPort(vehicle, period, sensor_noise, seed)
     return InProcessPort(vehicle, period, output="actuator", sensor_noise=sensor_noise, seed=seed)
-
-
-def port_outcome(port: Any) -> dict[str, str]:
-    """{"status", "cause"} from the port (or its vehicle) when it reports one: a crash, a failsafe."""
-    out = getattr(port, "outcome", None)
-    if callable(out):
-        out = out()
-    if out is not None:
-        status = out.get("status") if isinstance(out, dict) else getattr(out, "status", None)
-        cause = out.get("cause", "") if isinstance(out, dict) else getattr(out, "cause", "")
-        if status is not None:
-            return {"status": str(status), "cause": str(cause)}
-    vehicle = getattr(port, "vehicle", None)
-    if getattr(vehicle, "crashed", False) or getattr(port, "crashed", False):
-        return {"status": "crashed", "cause": str(getattr(vehicle, "crash_cause", "") or "vehicle crashed")}
-    return {"status": "complete", "cause": ""}
 
 
 def fly_inprocess(
@@ -215,7 +192,7 @@ def fly_inprocess(
         "mode": "in-process",
     }
     rec = run(ctrl, make_reference(reference), port, spec.duration, FlightRecord(meta), on_step=watch)
-    return rec, port_outcome(port), watch.peak
+    return rec, port.outcome(), watch.peak
 
 
 # ----------------------------------------------------------------------------- MAVLink
@@ -254,30 +231,9 @@ def demo_args(
     return args
 
 
-def demo_supports(option: str) -> bool:
-    """Whether ``quadlink demo`` has the command-line option (e.g. ``--params``)."""
-    import argparse
-
-    from quadlink.cli import build_parser
-
-    for action in build_parser()._actions:
-        if isinstance(action, argparse._SubParsersAction) and "demo" in action.choices:
-            return any(option in a.option_strings for a in action.choices["demo"]._actions)
-    return False
-
-
 def is_plain(v: Variant) -> bool:
     """A variant that is just a preset (``quadlink demo --preset`` flies it as it is)."""
     return v == Variant(v.family, v.controller, preset=v.preset, k_max=v.k_max, tag=v.tag)
-
-
-def vehicle_supports(option: str) -> bool:
-    """Whether ``sim-vehicle`` has the command-line option (e.g. ``--truth-log``)."""
-    try:
-        from sim_vehicle.cli import build_parser
-    except ImportError:
-        return False
-    return any(option in a.option_strings for a in build_parser()._actions)
 
 
 def attach_truth(rec: Any, truth_log: Path) -> bool:
@@ -315,15 +271,11 @@ def _fly_mavlink(spec: RunSpec, sc: Scenario) -> tuple[Any, dict[str, str], np.n
     with tempfile.TemporaryDirectory(prefix="quadlink-compare-") as tmp:
         params_file = None
         if not is_plain(v):
-            if not (has_params_api() and demo_supports("--params")):
-                raise ValueError(f"variant {v.id} needs `quadlink demo --params`, not in this version")
             params_file = str(Path(tmp) / "params.toml")
             Path(params_file).write_text(variant_params(v, spec.rate).to_toml())
         vfile = write_vehicle_file(sc, spec.seed, Path(tmp) / "vehicle.toml")
         truth_log = Path(tmp) / "truth.npz"
-        vargs = [f"--vehicle={vfile}", "--quiet"]
-        if vehicle_supports("--truth-log"):
-            vargs.append(f"--truth-log={truth_log}")
+        vargs = [f"--vehicle={vfile}", "--quiet", f"--truth-log={truth_log}"]
         args = demo_args(
             v.controller, spec.duration, spec.rate, v.preset, str(Path(tmp) / "log"), vargs, params_file
         )

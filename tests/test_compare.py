@@ -566,10 +566,6 @@ def test_results_page_has_a_marker_for_every_generated_block(fronts_run):
 def test_params_file_round_trip(tmp_path, capsys):
     """``--params FILE``: a parameter file is a variant of its own; it is flown with its values and
     summary.json names it; a bad file is a one-line error naming the key, before any flight."""
-    from gains.compare_variants import has_params_api
-
-    if not has_params_api():
-        pytest.skip("quadlink.control.params has no ControllerParams on this checkout")
     p = get_preset("digital").with_values({"smc.k": (3.0, 3.0, 10.0, 50.0, 50.0, 20.0)})
     f = tmp_path / "stiff.toml"
     f.write_text(p.to_toml())
