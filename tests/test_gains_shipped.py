@@ -97,7 +97,8 @@ def test_weights_load_and_evaluate_without_torch(shipped: tuple[str, Path, dict]
         "arg = (0.0, 1e-4, 0.05, -0.1, 0.02, 1.0)\n"
         "out = {m: [g.update(*arg) for g in load_gains(m, d + f'/{m}.npz')] for m in ('bp', 'lm', 'rbf')}\n"
         "out['online'] = [g.update(*arg) for g in load_online_rbf_gains(d + '/rbf.npz')]\n"
-        "assert not any(k == 'torch' or k.startswith('torch.') for k, v in sys.modules.items() if v is not None)\n"
+        "loaded = [k for k, v in sys.modules.items() if v is not None]\n"
+        "assert not any(k == 'torch' or k.startswith('torch.') for k in loaded)\n"
         "print(json.dumps(out))\n"
     )
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
