@@ -265,6 +265,11 @@ def _terminate(_signum, _frame) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import importlib.util
+
+    if importlib.util.find_spec("numba") is None:  # the flight-side install (`pip install quadlink`)
+        print("sim-vehicle: the simulator needs numba: pip install 'quadlink[sim]'", file=sys.stderr)
+        return 2
     # Until the server installs its own handlers, SIGINT / SIGTERM end start-up quietly (also when
     # the process was started with SIGINT ignored, as background jobs of a shell are).
     signal.signal(signal.SIGTERM, _terminate)

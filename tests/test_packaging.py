@@ -1,0 +1,99 @@
+"""Flight-side packaging: ``pip install .`` with no extras gives a companion computer numpy, pymavlink
+and pyserial only — no numba, no torch, no matplotlib — and works on Python 3.10 (Ubuntu 22.04 /
+JetPack images) as well as on the running interpreter.
+
+Real installs into fresh virtual environments (from the wheel of this checkout and the package
+index this machine is configured with); about a minute.
+"""
+
+from __future__ import annotations
+
+import glob
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+#: What a companion computer must not be made to install.
+HEAVY = {"numba", "llvmlite", "torch", "matplotlib", "scipy", "dask", "tqdm"}
+IMPORT_ALL = (
+    "import importlib, pkgutil, sys, quadlink; "
+    "[importlib.import_module(m.name) for m in pkgutil.walk_packages(quadlink.__path__, 'quadlink.')]; "
+    "bad = sorted(n for n in ('numba', 'torch', 'matplotlib', 'sim_vehicle', 'gains') if n in sys.modules); "
+    "print('loaded:', bad); sys.exit(1 if bad else 0)"
+)
+
+
+def _python310() -> str | None:
+    """A working Python 3.10 interpreter, if this machine has one (pyenv keeps it out of PATH)."""
+    cands = [*glob.glob("/root/.pyenv/versions/3.10*/bin/python3.10"), "python3.10"]
+    for c in cands:
+        try:
+            out = subprocess.run([c, "-c", "import sys; print(sys.version_info[:2])"], capture_output=True,
+                                 text=True, timeout=30)  # fmt: skip
+        except (OSError, subprocess.TimeoutExpired):
+            continue
+        if out.returncode == 0 and out.stdout.strip() == "(3, 10)":
+            return c
+    return None
+
+
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("wheel")
+    subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(out), str(ROOT)],
+        check=True, timeout=300, env={**os.environ, "PIP_DISABLE_PIP_VERSION_CHECK": "1"},
+    )  # fmt: skip
+    (whl,) = out.glob("quadlink-*.whl")
+    return whl
+
+
+def _fresh_install(python: str, wheel: Path, where: Path) -> Path:
+    """A new venv made by ``python`` with ``pip install <wheel>`` (no extras); returns its bin dir."""
+    env_dir = where / "venv"
+    subprocess.run([python, "-m", "venv", str(env_dir)], check=True, timeout=120)
+    bin_dir = env_dir / "bin"
+    subprocess.run(
+        [str(bin_dir / "python"), "-m", "pip", "install", "-q", str(wheel)], check=True, timeout=600
+    )
+    return bin_dir
+
+
+def _check_flight_side(bin_dir: Path) -> None:
+    listed = subprocess.run(
+        [str(bin_dir / "python"), "-m", "pip", "list", "--format=json"], capture_output=True, text=True, check=True
+    )  # fmt: skip
+    names = {p["name"].lower() for p in json.loads(listed.stdout)}
+    assert {"numpy", "pymavlink", "pyserial", "quadlink"} <= names
+    assert not names & HEAVY, f"the flight side pulled {sorted(names & HEAVY)}"
+    help_ = subprocess.run(
+        [str(bin_dir / "quadlink"), "fly", "--help"], capture_output=True, text=True, timeout=60
+    )
+    assert help_.returncode == 0 and "--connect" in help_.stdout, help_.stderr
+    ver = subprocess.run([str(bin_dir / "quadlink"), "--version"], capture_output=True, text=True, timeout=60)
+    assert ver.returncode == 0 and "quadlink" in ver.stdout, ver.stderr
+    imp = subprocess.run(
+        [str(bin_dir / "python"), "-c", IMPORT_ALL], capture_output=True, text=True, timeout=120
+    )
+    assert imp.returncode == 0, imp.stdout + imp.stderr
+    # The vehicle is an extra: without it, sim-vehicle says how to get it (one line, no traceback).
+    sim = subprocess.run([str(bin_dir / "sim-vehicle"), "--help"], capture_output=True, text=True, timeout=60)
+    assert sim.returncode != 0 and "quadlink[sim]" in sim.stderr and "Traceback" not in sim.stderr
+
+
+@pytest.mark.slow
+def test_flight_side_installs_alone_on_this_python(wheel, tmp_path):
+    _check_flight_side(_fresh_install(sys.executable, wheel, tmp_path))
+
+
+@pytest.mark.slow
+def test_flight_side_installs_alone_on_python_3_10(wheel, tmp_path):
+    py310 = _python310()
+    if py310 is None:
+        pytest.skip("no Python 3.10 interpreter on this machine")
+    _check_flight_side(_fresh_install(py310, wheel, tmp_path))
