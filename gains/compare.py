@@ -55,6 +55,7 @@ from gains.compare_variants import (
     THESIS_TIMINGS,
     Variant,
     buildable,
+    family,
     fronts_variants,
     weight_set_of,
     weights_file,
@@ -245,12 +246,11 @@ def _plan_fronts(
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     fams = args.families or [f.name for f in FAMILIES]
-    bad = [f for f in fams if f not in FAMILY_BY_NAME]
-    if bad:
-        raise UsageError(
-            f"unknown famil{'y' if len(bad) == 1 else 'ies'} {', '.join(bad)}; valid: "
-            + ", ".join(FAMILY_BY_NAME)
-        )
+    for f in fams:
+        try:
+            family(f)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
     mus = tuple(args.mu or (MU_CHOICES[:1] if args.quick else MU_CHOICES))
     bad = [m for m in mus if m not in MU_CHOICES]
     if bad:

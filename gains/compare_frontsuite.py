@@ -78,7 +78,7 @@ def reference(v: Variant) -> str:
 def _view_mu(view: str, family: str) -> str:
     """The μ choice a family's variants are taken from in a view."""
     fam = FAMILY_BY_NAME.get(family)
-    if fam is not None and not fam.uses_mu:
+    if fam is None or not fam.uses_mu:  # plug-ins and families without μ: flown once, under μ = 0
         return MU_CHOICES[0]
     if view == "asymmetric":
         return "zero" if family == REFERENCE_FAMILY else "table4.3"
@@ -170,7 +170,9 @@ def level_points(
 
 def families_in(sc: dict[str, Any]) -> list[str]:
     fams = {e["variant"]["family"] for e in sc["variants"].values()}
-    return [f.name for f in FAMILIES if f.name in fams]
+    return [f.name for f in FAMILIES if f.name in fams] + sorted(
+        fams - FAMILY_BY_NAME.keys()
+    )  # plug-ins last
 
 
 def combine(g: GridComparison | None) -> str:

@@ -80,6 +80,23 @@ FAMILIES: tuple[Family, ...] = (
     ),
 )
 FAMILY_BY_NAME: dict[str, Family] = {f.name: f for f in FAMILIES}
+
+
+def family(name: str) -> Family:
+    """The family ``name``: a built-in one of :data:`FAMILIES`, else an installed controller
+    (a ``quadlink.controllers`` plug-in) as a family of one point: no knob, flown at its parameters
+    (it has no front until it names an aggressiveness knob), without μ.  ValueError if neither."""
+    if name in FAMILY_BY_NAME:
+        return FAMILY_BY_NAME[name]
+    from quadlink.control import controller_names
+
+    if name not in controller_names():
+        raise ValueError(
+            f"unknown family {name!r}; valid: {', '.join(FAMILY_BY_NAME)} or an installed controller"
+        )
+    return Family(name, name, "", name, "plug-in at its own parameters (one point, no knob)", uses_mu=False)
+
+
 #: The reference every variant is paired with: SMC at level 1 (the preset's k_SMC), same μ choice.
 REFERENCE_FAMILY = "smc"
 REFERENCE_LEVEL = 1.0
@@ -151,10 +168,12 @@ def fronts_variants(
     ``available``: controller names that can be built (families outside it are left out)."""
     out: list[Variant] = []
     for name in families:
-        fam = FAMILY_BY_NAME[name]
+        fam = family(name)
         if available is not None and fam.controller not in available:
             continue
         lv = tuple(sorted(set(levels) | ({REFERENCE_LEVEL} if name == REFERENCE_FAMILY else set())))
+        if not fam.knob:  # a plug-in: one point
+            lv = (REFERENCE_LEVEL,)
         for mu in mu_choices if fam.uses_mu else mu_choices[:1]:
             out += [Variant(fam.name, fam.controller, fam.knob, lev, mu) for lev in lv]
     return out

@@ -5,4 +5,4 @@ Sliding mode control (SMC), adaptive SMC (ASMC) and neural-network modulation ga
 flying a MAVLink vehicle.  The flight path needs numpy and pymavlink only.
 """
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"

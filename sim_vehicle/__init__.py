@@ -4,4 +4,4 @@ Physics after the thesis in ``shared/seeds`` (chapter 3, Eq. 3.39, Table 4.1).  
 from ``quadlink``: the two share only MAVLink.
 """
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"

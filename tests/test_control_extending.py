@@ -4,6 +4,8 @@ against a ``sim-vehicle`` process and with ``quadlink compare``; and the templat
 
 from __future__ import annotations
 
+import json
+import math
 import os
 import re
 import shutil
@@ -75,12 +77,17 @@ def test_installed_example_flies_over_mavlink(plugin_path, tmp_path):
 
 def test_installed_example_in_quadlink_compare(plugin_path, tmp_path):
     out = tmp_path / "cmp"
-    cmd = [sys.executable, "-m", "quadlink", "compare", "--controllers", "smc,example-pd", "--quick",
-           "--scenarios", "nominal", "--duration", "5", "--out", str(out), "--no-plots", "--quiet",
+    cmd = [sys.executable, "-m", "quadlink", "compare", "--families", "smc,example-pd", "--quick",
+           "--scenarios", "nominal", "--out", str(out), "--no-plots", "--quiet",
            "--jobs", "1"]  # fmt: skip
     r = subprocess.run(cmd, cwd=REPO, env=_env(plugin_path), capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, (r.stdout[-1000:], r.stderr[-2000:])
-    assert "example-pd" in (out / "runs.csv").read_text()
+    summary = json.loads((out / "summary.json").read_text())
+    flown = summary["scenarios"]["nominal"]["variants"]
+    (pd,) = [e for e in flown.values() if e["variant"]["family"] == "example-pd"]  # one point, no knob
+    assert pd["n_ok"] == pd["n_runs"] == 1 and pd["source"] == "truth"
+    assert all(math.isfinite(v["mean"]) for v in pd["scores"].values())
+    assert "example-pd" in (out / "summary.md").read_text()
 
 
 def test_parameters_reach_the_plugin(plugin_path, monkeypatch, tmp_path):

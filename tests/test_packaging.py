@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import glob
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -22,10 +21,19 @@ ROOT = Path(__file__).resolve().parents[1]
 HEAVY = {"numba", "llvmlite", "torch", "matplotlib", "scipy", "dask", "tqdm"}
 IMPORT_ALL = (
     "import importlib, pkgutil, sys, quadlink; "
-    "[importlib.import_module(m.name) for m in pkgutil.walk_packages(quadlink.__path__, 'quadlink.')]; "
+    "mods = [m.name for m in pkgutil.walk_packages(quadlink.__path__, 'quadlink.')]; "
+    "[importlib.import_module(m) for m in mods if not m.endswith('__main__')]; "
     "bad = sorted(n for n in ('numba', 'torch', 'matplotlib', 'sim_vehicle', 'gains') if n in sys.modules); "
     "print('loaded:', bad); sys.exit(1 if bad else 0)"
 )
+
+
+def _version() -> str:
+    import quadlink
+    import sim_vehicle
+
+    assert sim_vehicle.__version__ == quadlink.__version__  # one release number for both CLIs
+    return quadlink.__version__
 
 
 def _python310() -> str | None:
@@ -45,10 +53,8 @@ def _python310() -> str | None:
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("wheel")
-    subprocess.run(
-        [sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(out), str(ROOT)],
-        check=True, timeout=300, env={**os.environ, "PIP_DISABLE_PIP_VERSION_CHECK": "1"},
-    )  # fmt: skip
+    build = [sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation", "-w", str(out)]
+    subprocess.run([*build, str(ROOT)], check=True, timeout=300)
     (whl,) = out.glob("quadlink-*.whl")
     return whl
 
@@ -65,9 +71,10 @@ def _fresh_install(python: str, wheel: Path, where: Path) -> Path:
 
 
 def _check_flight_side(bin_dir: Path) -> None:
+    py = str(bin_dir / "python")
     listed = subprocess.run(
-        [str(bin_dir / "python"), "-m", "pip", "list", "--format=json"], capture_output=True, text=True, check=True
-    )  # fmt: skip
+        [py, "-m", "pip", "list", "--format=json"], capture_output=True, text=True, check=True
+    )
     names = {p["name"].lower() for p in json.loads(listed.stdout)}
     assert {"numpy", "pymavlink", "pyserial", "quadlink"} <= names
     assert not names & HEAVY, f"the flight side pulled {sorted(names & HEAVY)}"
@@ -76,7 +83,7 @@ def _check_flight_side(bin_dir: Path) -> None:
     )
     assert help_.returncode == 0 and "--connect" in help_.stdout, help_.stderr
     ver = subprocess.run([str(bin_dir / "quadlink"), "--version"], capture_output=True, text=True, timeout=60)
-    assert ver.returncode == 0 and "quadlink" in ver.stdout, ver.stderr
+    assert ver.returncode == 0 and ver.stdout.split() == ["quadlink", _version()], ver.stdout + ver.stderr
     imp = subprocess.run(
         [str(bin_dir / "python"), "-c", IMPORT_ALL], capture_output=True, text=True, timeout=120
     )
