@@ -210,7 +210,8 @@ class CascadeController:
         if not math.isfinite(u1 + u2 + u3 + u4 + ox.k + oy.k + oz.k + o_phi.k + o_th.k + o_psi.k):
             return self._held()  # never output NaN regardless
         # one (6, 6) array, channels × (u, u_l, k, s, e, ė); the diagnostics are views of its columns
-        d = np.array((ox, oy, oz, o_phi, o_th, o_psi)).T
+        # (built from one flat tuple of 36 floats: numpy converts that ~2x faster than 6 named tuples)
+        d = np.array(ox + oy + oz + o_phi + o_th + o_psi).reshape(6, 6).T
         diag: dict[str, float | np.ndarray] = {
             "gains": d[2], "s": d[3], "e": d[4], "edot": d[5], "u_l": d[1],
             "phi_d_raw": phi_raw, "theta_d_raw": th_raw,
