@@ -16,7 +16,7 @@ import numpy as np
 from quadlink.control import make_controller
 from quadlink.loop import run
 from quadlink.model import NominalModel
-from quadlink.record import FlightRecord
+from quadlink.record import FlightRecord, capacity_for
 from quadlink.reference import Reference, make_reference
 from sim_vehicle.dynamics import Vehicle
 from sim_vehicle.inprocess import InProcessPort
@@ -81,7 +81,8 @@ def simulate(
         "mode": "in-process",
         "output": output,
     }
-    rec = run(ctrl, ref, port, duration, FlightRecord(meta))
+    record = FlightRecord(meta, capacity_for(ref.duration if duration is None else duration, control_period))
+    rec = run(ctrl, ref, port, duration, record)
     rec.meta["outcome"] = port.outcome()
     if log_disturbance:
         n = len(rec)

@@ -158,7 +158,8 @@ class _Watch:
         self.peak = np.zeros(6)
 
     def __call__(self, tau: float, obs: Any, ref: Any, out: Any) -> None:
-        np.maximum(self.peak, np.abs(self.vehicle.disturbance_now()), out=self.peak)
+        d = self.vehicle.disturbance_now()  # a copy: made absolute in place
+        np.maximum(self.peak, np.abs(d, out=d), out=self.peak)
 
 
 def make_port(vehicle: Any, period: float, sensor_noise: float, seed: int) -> Any:
@@ -174,7 +175,7 @@ def fly_inprocess(
     """Fly ``spec`` in-process on scenario ``sc`` along ``reference``: (record with the true state,
     outcome {"status", "cause"}, peak |Δ_i| of the vehicle's disturbance per channel)."""
     from quadlink.loop import run
-    from quadlink.record import FlightRecord
+    from quadlink.record import FlightRecord, capacity_for
     from quadlink.reference import make_reference
     from sim_vehicle.dynamics import Vehicle
 
@@ -191,7 +192,8 @@ def fly_inprocess(
         "hover_thrust": ctrl.model.hover_thrust if hasattr(ctrl, "model") else 1.1 * 9.81,
         "mode": "in-process",
     }
-    rec = run(ctrl, make_reference(reference), port, spec.duration, FlightRecord(meta), on_step=watch)
+    record = FlightRecord(meta, capacity_for(spec.duration, 1.0 / spec.rate))
+    rec = run(ctrl, make_reference(reference), port, spec.duration, record, on_step=watch)
     return rec, port.outcome(), watch.peak
 
 

@@ -52,6 +52,20 @@ _BOOL = ("saturated", "held")
 _DIAG = "diag_"
 
 
+#: Largest capacity :func:`capacity_for` preallocates (a longer run grows its record as it goes).
+MAX_PREALLOCATED_STEPS = 1 << 17
+
+
+def capacity_for(duration: float, period: float) -> int:
+    """A record capacity for a run of ``duration`` [s] at ``period`` [s] per step: all its steps,
+    so the arrays never regrow (at least 1; at most :data:`MAX_PREALLOCATED_STEPS`; 1024 for a
+    non-finite or non-positive figure)."""
+    n = duration / period if period > 0 else math.nan
+    if not (math.isfinite(n) and n > 0):
+        return 1024
+    return int(min(math.ceil(n) + 1, MAX_PREALLOCATED_STEPS))
+
+
 class RecordFileError(ValueError):
     """A flight-record file that cannot be read (message is one user-facing line)."""
 
