@@ -12,6 +12,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from test_fly_support import config, fly_quiet, needs, outcome, vehicle
 
 
@@ -87,3 +88,34 @@ def test_abort_envelope_lands_the_vehicle(tmp_path):
     assert 1.0 < z.max() < 1.1 and len(res.record) < 8 * 250
     assert "Mode LAND" in v.output and "Landed: disarmed" in v.output
     assert np.isfinite(res.record.u).all()
+
+
+@needs("personalities")
+@pytest.mark.parametrize(("max_alt", "status"), [(1.0, "aborted"), (2.5, "complete")])
+def test_the_tethered_first_flight_commands_of_the_porting_guide(tmp_path, max_alt, status):
+    """docs/porting.md, "A tethered first flight", steps 4 and 5, against ``--personality px4``
+    (real time): ``--traj hover`` climbs to 2 m, so ``--max-alt 1.0`` is the envelope check (exit 4,
+    LAND, landed) and ``--max-alt 2.5`` the hover that must end "complete"."""
+    with vehicle("--personality", "px4") as v:
+        res = fly_quiet(
+            config(
+                v.url,
+                tmp_path,
+                lockstep=False,
+                autopilot="px4",
+                output="attitude",
+                traj="hover",
+                duration=10.0,
+                max_alt=max_alt,
+                max_tilt=25.0,
+                max_pos_error=0.5,
+                lost_timeout=0.5,
+            )
+        )
+    assert res.outcome.status == status, res.message
+    assert res.exit_code == {"aborted": 4, "complete": 0}[status]
+    if status == "aborted":
+        assert res.message.startswith("abort envelope: altitude") and "> --max-alt 1 m" in res.message
+    else:
+        assert res.record.t[-1] > 9.9
+    assert "Crash" not in v.output and ("Landed" in v.output or "disarm" in v.output.lower())

@@ -47,9 +47,11 @@ from test_fly_support import (
     outcome,
     quadlink_fly,
     send_signal_when,
+    spawn_vehicle,
     vehicle,
     wait_for,
 )
+from vehicle_proc import free_udp_port, stop_vehicle
 
 from quadlink import link
 
@@ -378,3 +380,124 @@ def test_another_peers_setpoints_and_message_intervals_do_not_touch_the_loop(tmp
     np.testing.assert_allclose(np.diff(res.record.t), 0.004, atol=1e-9)
     err_z = np.abs(res.record.state[:, 4] - res.record.ref[:, 2])
     assert err_z[res.record.t > 1.0].max() < 0.05
+
+
+def test_a_stranger_changing_a_parameter_the_flight_set_fails_the_flight(tmp_path):
+    """The parameter watch end to end: COM_OF_LOSS_T is not locked while armed, and quadlink set it
+    (lockstep widens the vehicle's offboard-loss timeout) and watches it.  A stranger's PARAM_SET in
+    flight ends the flight naming it, with LAND, and the vehicle lands without a crash."""
+    with vehicle("--lockstep", outs=2) as v:
+        w = Watcher(v.ports[1])
+
+        def stranger():
+            _at_height(w, 1.0)
+            w.link.mav.param_set_send(1, 1, b"COM_OF_LOSS_T", 4.0, 9)
+
+        th = _in_background(stranger)
+        try:
+            res = fly_quiet(config(v.url, tmp_path, duration=6.0))
+            echoes = [m.param_value for m in w.messages("PARAM_VALUE") if m.param_id == "COM_OF_LOSS_T"]
+        finally:
+            th.join(10)
+            w.close()
+    assert not th.errors, th.errors
+    assert any(abs(x - 4.0) < 1e-6 for x in echoes), echoes  # the vehicle took it (not locked)
+    assert res.exit_code == 1, res.message
+    assert "parameter COM_OF_LOSS_T changed by someone else" in res.message
+    assert outcome(tmp_path)["status"] == "failed"
+    assert "Mode LAND" in v.output and "Crash" not in v.output
+
+
+@needs("safety")
+def test_sigkill_of_the_controller_in_actuator_mode_lands_without_a_crash(tmp_path):
+    """Real time, actuator output, the 1 m step: the quadlink process is SIGKILLed during the step
+    (the issue's case crashed 0.94 s later, before COM_OF_LOSS_T).  The vehicle stops applying the
+    last U1..U4 once it is stale, holds level at hover thrust, then its offboard-loss failsafe
+    hovers, lands and disarms: no flip, no crash."""
+    with vehicle("--param", "SIM_FS_HOVER_T=1", outs=2) as v:
+        w = Watcher(v.ports[1])
+        fl = quadlink_fly(
+            "--connect", v.url, "--traj", "step", "--duration", "11", "--log", str(tmp_path),
+            "--no-plots", "--quiet", "--timeout", "60",
+        )  # fmt: skip
+        try:
+            w.wait(lambda m: m.get_type() == "LOCAL_POSITION_NED" and m.x > 0.2, 90, "the step")
+            fl.send_signal(signal.SIGKILL)
+            fl.communicate(timeout=30)
+            w.wait(lambda m: m.get_type() == "STATUSTEXT" and m.text == "Landed: disarmed", 90, "landed")
+        finally:
+            if fl.poll() is None:
+                fl.kill()
+            texts = [m.text for m in w.messages("STATUSTEXT")]
+            tilt = w.max_tilt()
+            w.close()
+    assert fl.returncode == -signal.SIGKILL
+    assert any(t.startswith("Offboard setpoint stale") for t in texts), texts
+    assert not any(t.startswith("Crash") for t in texts), texts
+    assert tilt < 0.5, f"max tilt {tilt:.2f} rad"
+
+
+def test_a_second_vehicle_with_the_same_sysid_does_not_take_over(tmp_path):
+    """Real time: mid-flight a second ``sim-vehicle`` process (system 1, component 1: the same
+    identity) starts sending its telemetry to quadlink's port.  The first vehicle's address is
+    pinned: the twin's frames are counted as impostors and dropped, and the flight completes."""
+    with vehicle(outs=2) as v:
+        port = int(v.url.rsplit(":", 1)[1])
+        twin_seen = threading.Event()
+        twin_procs: list = []
+
+        def start_twin():
+            tlog = tmp_path / "flight.tlog"
+            wait_for(lambda: tlog.exists() and tlog.stat().st_size > 20_000, 90, "the flight")
+            probe = free_udp_port()
+            outs = ("--out", f"udp:127.0.0.1:{port}", "--out", f"udp:127.0.0.1:{probe}")
+            twin_procs.append(spawn_vehicle(*outs))
+            p = Watcher(probe)
+            try:
+                p.wait(lambda m: m.get_type() == "HEARTBEAT", 60, "the twin")
+                twin_seen.set()
+            finally:
+                p.close()
+
+        th = _in_background(start_twin)
+        try:
+            res = fly_quiet(config(v.url, tmp_path, lockstep=False, duration=10.0))
+        finally:
+            th.join(60)
+            for p in twin_procs:
+                stop_vehicle(p)
+    assert not th.errors, th.errors
+    assert res.exit_code == 0, res.message
+    assert res.record.t[-1] > 9.9
+    assert twin_seen.is_set()
+    assert res.record.meta["link_stats"]["impostor_frames"] > 0, res.record.meta["link_stats"]
+
+
+@needs("personalities")
+def test_rc_take_over_to_a_hold_mode_ends_the_flight(tmp_path):
+    """docs/porting.md, "RC take-over", against ``--personality px4`` (real time): at 1 m another
+    peer (the pilot's mode switch, as a GCS would send it) switches the vehicle to POSCTL.  quadlink
+    does not fight for OFFBOARD: the flight ends failed, "vehicle left offboard control", exit 1, it
+    commands LAND, and the vehicle lands without a crash."""
+    with vehicle("--personality", "px4", outs=2) as v:
+        w = Watcher(v.ports[1])
+
+        def pilot():
+            _at_height(w, 1.0)
+            w.link.mav.command_long_send(1, 1, SET_MODE, 0, 1, 3, 0, 0, 0, 0, 0)  # POSCTL (main 3)
+
+        th = _in_background(pilot)
+        try:
+            res = fly_quiet(
+                config(v.url, tmp_path, lockstep=False, autopilot="px4", output="attitude", duration=8.0)
+            )
+            acks = [m.result for m in w.messages("COMMAND_ACK") if m.command == SET_MODE]
+        finally:
+            th.join(10)
+            w.close()
+    assert not th.errors, th.errors
+    assert 0 in acks, acks  # MAV_RESULT_ACCEPTED: a hold mode is anybody's to ask for
+    assert res.exit_code == 1, res.message
+    assert "vehicle left offboard control" in res.message
+    assert outcome(tmp_path)["status"] == "failed"
+    assert "Mode LAND" in v.output and "Crash" not in v.output, v.output[-1500:]
