@@ -236,3 +236,24 @@ def test_truth_log_written_on_sigterm(vehicle, tmp_path):
     np.testing.assert_array_equal(log["time_boot_ms"], 4 * np.arange(1, 101))
     np.testing.assert_allclose(log["t"], log["time_boot_ms"] / 1000.0)
     assert log["state"][-1, 4] > 0.05 and np.all(log["boot"] == 0)
+
+
+def test_a_setpoint_that_ignores_every_field_is_not_a_live_stream(vehicle):
+    """SET_ATTITUDE_TARGET with attitude, all body rates and thrust ignored commands nothing: the real
+    process refuses it (``empty_setpoint``), so a stream of them neither earns OFFBOARD nor makes its
+    sender the stream owner; a real setpoint stream afterwards does."""
+    proc, link = vehicle("--speedup", "1")
+    assert link.arm().result == ACCEPTED
+    ignore_all = 0b11000111  # body roll/pitch/yaw rate, thrust, attitude
+    end = time.monotonic() + 0.5
+    while time.monotonic() < end:
+        link.mav.set_attitude_target_send(0, 1, 1, ignore_all, [1, 0, 0, 0], 0, 0, 0, 0.5)
+        time.sleep(0.01)
+    assert link.set_mode(1).result != ACCEPTED  # no setpoint stream yet
+    end = time.monotonic() + 0.5
+    while time.monotonic() < end:
+        link.mav.set_attitude_target_send(0, 1, 1, 0b00000111, [1, 0, 0, 0], 0, 0, 0, 0.0)
+        time.sleep(0.01)
+    assert link.set_mode(1).result == ACCEPTED
+    assert link.arm(False, force=True).result == ACCEPTED
+    assert exit_counters(vehicle.stop(proc))["rejected"]["empty_setpoint"] >= 20
