@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import glob
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -52,9 +53,15 @@ def _python310() -> str | None:
 
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory) -> Path:
+    """The wheel of a copy of the sources (building in place would leave build/ in the checkout)."""
     out = tmp_path_factory.mktemp("wheel")
+    src = tmp_path_factory.mktemp("src")
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy2(ROOT / name, src / name)
+    for pkg in ("quadlink", "sim_vehicle", "gains"):
+        shutil.copytree(ROOT / pkg, src / pkg, ignore=shutil.ignore_patterns("__pycache__", "data"))
     build = [sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation", "-w", str(out)]
-    subprocess.run([*build, str(ROOT)], check=True, timeout=300)
+    subprocess.run([*build, str(src)], check=True, timeout=300)
     (whl,) = out.glob("quadlink-*.whl")
     return whl
 
