@@ -873,6 +873,15 @@ class Flight:
             self.say(outcome.cause)
             self._safe_stop("aborted", wait_landing=True)
         except FlightFailedError as exc:
+            taken = self.monitor.taken_over if self.monitor is not None else None
+            if taken is not None:  # RC take-over (or the vehicle's own failsafe): never fight it
+                stopping()
+                if self.ctx is not None:
+                    self.ctx.tick = None
+                why = f"flight failed: {exc}; quadlink stopped commanding, the vehicle is in {taken}"
+                outcome = self.outcome = Outcome.of(EXIT_FLIGHT_FAILED, why)
+                self.say(outcome.cause)
+                return outcome
             outcome = self.outcome = Outcome.of(EXIT_FLIGHT_FAILED, f"flight failed: {exc}")
             self.say(outcome.cause)
             self._safe_stop("failed", wait_landing=True)

@@ -477,8 +477,8 @@ def test_a_second_vehicle_with_the_same_sysid_does_not_take_over(tmp_path):
 def test_rc_take_over_to_a_hold_mode_ends_the_flight(tmp_path):
     """docs/porting.md, "RC take-over", against ``--personality px4`` (real time): at 1 m another
     peer (the pilot's mode switch, as a GCS would send it) switches the vehicle to POSCTL.  quadlink
-    does not fight for OFFBOARD: the flight ends failed, "vehicle left offboard control", exit 1, it
-    commands LAND, and the vehicle lands without a crash."""
+    does not fight the pilot: the flight ends failed, "vehicle left offboard control", exit 1, and it
+    stops commanding — no LAND, no setpoints: the vehicle stays in the pilot's mode."""
     with vehicle("--personality", "px4", outs=2) as v:
         w = Watcher(v.ports[1])
 
@@ -499,5 +499,6 @@ def test_rc_take_over_to_a_hold_mode_ends_the_flight(tmp_path):
     assert 0 in acks, acks  # MAV_RESULT_ACCEPTED: a hold mode is anybody's to ask for
     assert res.exit_code == 1, res.message
     assert "vehicle left offboard control" in res.message
+    assert "stopped commanding, the vehicle is in POSCTL" in res.message
     assert outcome(tmp_path)["status"] == "failed"
-    assert "Mode LAND" in v.output and "Crash" not in v.output, v.output[-1500:]
+    assert "Mode LAND" not in v.output and "Crash" not in v.output, v.output[-1500:]

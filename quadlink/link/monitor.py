@@ -153,6 +153,8 @@ class VehicleMonitor:
         self.reboots = 0
         #: The first thing that went wrong (one line), or None.
         self.failure: str | None = None
+        #: The mode another party (pilot, GCS, the vehicle's failsafe) took the vehicle into from offboard.
+        self.taken_over: str | None = None
         self._offboard_seen = False
 
     def attach(self, conn: Any) -> None:
@@ -238,6 +240,8 @@ class VehicleMonitor:
             elif self.is_offboard(int(m.custom_mode)):
                 self._offboard_seen = True
             elif self._offboard_seen:
+                if self.failure is None:  # another party chose this mode: the pilot, a GCS, a failsafe
+                    self.taken_over = self.mode
                 self.fail(f"vehicle left offboard control ({self._what()})")
         elif self.phase == LANDING and self.armed and not self.is_land(int(m.custom_mode)):
             self.fail(f"vehicle left LAND while armed ({self._what()})")
