@@ -101,13 +101,7 @@ def _check_flight_side(bin_dir: Path) -> None:
 
 
 @pytest.mark.slow
-def test_flight_side_installs_alone_on_this_python(wheel, tmp_path):
-    _check_flight_side(_fresh_install(sys.executable, wheel, tmp_path))
-
-
-@pytest.mark.slow
-def test_flight_side_installs_alone_on_python_3_10(wheel, tmp_path):
-    py310 = _python310()
-    if py310 is None:
-        pytest.skip("no Python 3.10 interpreter on this machine")
-    _check_flight_side(_fresh_install(py310, wheel, tmp_path))
+def test_flight_side_installs_alone(wheel, tmp_path):
+    """On Python 3.10 when this machine has it (the oldest supported, the companion images' one),
+    else on the running interpreter: one fresh install is the check (each costs minutes of pip)."""
+    _check_flight_side(_fresh_install(_python310() or sys.executable, wheel, tmp_path))
