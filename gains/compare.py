@@ -123,7 +123,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mu", type=_names, help="fronts: μ choices (default zero,table4.3)")
     p.add_argument("--seeds", type=_positive_int, help="seeds per stochastic scenario (default 10)")
     p.add_argument(
-        "--duration", type=_positive_float, help="flight time [s] (default: the trajectory's 100 s)"
+        "--duration",
+        type=_positive_float,
+        help="flight time [s] (default: thesis suite the trajectory's 100 s, fronts 45 s: one lap)",
     )
     p.add_argument(
         "--params", action="append", metavar="FILE", default=[], help="a controller parameter file: a variant"
@@ -284,7 +286,7 @@ def _plan_fronts(
                 raise UsageError(next(iter(why.values())))
             variants.append(v)
     seeds = args.seeds or (fronts.QUICK_SEEDS if args.quick else fronts.DEFAULT_SEEDS)
-    duration = args.duration or (fronts.QUICK_DURATION if args.quick else 100.0)
+    duration = args.duration or (fronts.QUICK_DURATION if args.quick else fronts.DURATION)
     specs = fronts.plan(names, variants, seeds, duration, rate, args.mavlink, traces=not args.no_plots)
     settings = {
         "suite": "fronts",

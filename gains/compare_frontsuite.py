@@ -45,6 +45,11 @@ COST_LABELS = {
 }
 DEFAULT_SEEDS = 10
 QUICK_SEEDS = 2
+#: Flight time [s] of a fronts run: take-off, the 1 rad yaw pulse (5-15 s) and one full lap of the
+#: climbing circle (20-45 s) — every element of the thesis trajectory once.  A budget choice: the
+#: full grid (10 scenarios x 70 variants x 10 seeds of the stochastic ones, 4480 runs) must fit this
+#: 2-core machine; the thesis suite flies the whole 100 s.
+DURATION = 45.0
 #: Quick: the circle starts at 20 s, so 25 s tracks x and y too.
 QUICK_DURATION = 25.0
 QUICK_SCENARIOS: tuple[str, ...] = ("nominal", "lumped", "noise")
