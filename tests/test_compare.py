@@ -435,7 +435,7 @@ def test_estimate_arithmetic():
     "argv, text",
     [
         (["--scenarios", "nominal,moon"], "unknown scenario(s) moon"),
-        (["--families", "smc,pid"], "unknown family pid"),
+        (["--families", "smc,pid"], "unknown family 'pid'"),
         (["--suite", "thesis", "--controllers", "smc,pid"], "not in the thesis suite"),
         (["--suite", "thesis", "--scenarios", "nominal"], "belong to --suite fronts"),
         (["--mu", "half"], "--mu: unknown half"),

@@ -81,9 +81,12 @@ def test_missing_vehicle_file(capsys, tmp_path):
 
 def test_bad_vehicle_file(capsys, tmp_path):
     f = tmp_path / "v.toml"
-    f.write_text("[vehicle]\nmass = -1\n")
+    f.write_text("[airframe]\nmass = -1\n")
     rc, _, err = run_cli(capsys, "fly", "--vehicle", str(f), "--timeout", "0.2")
-    assert rc == 2 and "mass must be positive" in err
+    assert rc == 2 and "mass must be positive" in err and len(err.splitlines()) == 1
+    f.write_text("[vehicle]\nmass = 1\n")  # the old table: named, with where its values go now
+    rc, _, err = run_cli(capsys, "fly", "--vehicle", str(f), "--timeout", "0.2")
+    assert rc == 2 and "[vehicle] table is the old format" in err and "[airframe]" in err
 
 
 def test_rate_out_of_range(capsys):

@@ -4,10 +4,10 @@ Every flight is the real thing: ``python -m sim_vehicle --lockstep`` as its own 
 (tests/vehicle_proc.py) and ``python -m quadlink.cli fly`` as another, over UDP on 127.0.0.1, with the
 shipped weights (gains/weights).  ASMC, ABPSMC, ALMSMC, ARBFSMC and ARBFSMC-online each fly the
 first ``DURATION`` s of the thesis trajectory (take-off, yaw pulse 5-15 s, climbing circle from
-20 s), without and with the thesis's lumped disturbance (``--disturbance thesis``, seed 0), digital
-preset, 250 Hz.  Lockstep makes every flight deterministic, so the comparison with ASMC is between
-identical runs except for the gain source.  The ten flights run concurrently (each is two
-processes that mostly wait on each other) to keep the file well under a minute.
+20 s) with the thesis's lumped disturbance (``--disturbance thesis``, seed 0; the undisturbed
+flights are the in-process tests' job), digital preset, 250 Hz.  Lockstep makes every flight
+deterministic, so the comparison with ASMC is between identical runs except for the gain source.
+The five flights run concurrently (each is two processes that mostly wait on each other).
 
 Checked per flight: it completes, the state stays finite, the tracking error stays inside the
 integration-test bounds (tests/test_fly_integration.py ``BOUNDS``), the six gains stay inside
@@ -47,7 +47,7 @@ DURATION = 30.0
 #: approximation (the in-process 100 s flights of gains_in_flight differ from ASMC by ≤ 7 %).
 TOLERANCE = 1.10
 NN_CTRLS = ("abpsmc", "almsmc", "arbfsmc", "arbfsmc-online")
-DISTURBANCES = ("none", "thesis")
+DISTURBANCES = ("thesis",)
 POS_AXES = ("x", "y", "z")
 #: when set, the RMSE table is also written to this JSON file (gains/experiments/update_gains_doc.py)
 TABLE_ENV = "QUADLINK_NN_FLIGHT_TABLE"
