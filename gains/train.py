@@ -15,7 +15,8 @@ together with new initialisations, up to ``--max-attempts`` (RBF least squares i
 one attempt); the best attempt by validation error is kept and the report says so.
 
 Writes per set ``{out}/{set}/{bp,lm,rbf}.npz``, ``check_split.npz``, ``report.json``, ``report.md``
-(default ``out`` = ``quadlink/control/weights``); the data sets go to ``gains/data/{set}.npz`` (not
+(default ``out`` = ``quadlink/control/weights``); the data sets go to ``gains/data/{set}.npz`` (with
+``--out DIR`` or ``--quick``: ``DIR/{set}/dataset.npz``, so no other run overwrites them; not
 shipped) unless ``--data`` names one to reuse.  Prints its wall time.
 """
 
@@ -408,7 +409,10 @@ def _main(args: argparse.Namespace, argv: list[str] | None) -> int:
         )
         datasets = ds_mod.generate_many(cfgs, progress=progress)
         for s, d in datasets.items():
-            paths[s] = args.data_out or (root / s / "dataset.npz" if args.quick else data_path(s))
+            # with --out (or --quick) the data stay beside the weights: a run into another directory
+            # (a test's, a user's experiment) never overwrites the data set in gains/data
+            beside = args.quick or args.out is not None
+            paths[s] = args.data_out or (root / s / "dataset.npz" if beside else data_path(s))
             ds_mod.save(d, paths[s])
     t_data = time.perf_counter() - t0
     # 2. training jobs

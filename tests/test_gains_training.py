@@ -269,3 +269,13 @@ def test_online_warm_start_is_a_box_constrained_fit() -> None:
     phi = np.exp(-0.5 * np.sum((grid[:, None] - c[None]) ** 2, -1) / width**2)
     resid = 0.2 + phi @ w0 - target
     assert np.sqrt(np.mean(resid**2)) < 0.1 * np.std(target) + 0.01
+
+
+def test_a_run_into_another_directory_never_touches_the_data_in_the_tree(tmp_path) -> None:
+    """``--out DIR`` keeps the generated data beside the weights (gains/data holds the real run's)."""
+    before = {p: p.stat().st_mtime_ns for p in train.DATA_DIR.glob("*.npz")}
+    argv = ["--source", "synthetic", "--samples", "300", "--flight-duration", "0.4", "--epochs", "2"]
+    argv += ["--set", "digital", "--method", "rbf", "--out", str(tmp_path), "--workers", "1", "--no-progress"]
+    assert train.main(argv) == 0
+    assert (tmp_path / "digital" / "dataset.npz").is_file()
+    assert {p: p.stat().st_mtime_ns for p in train.DATA_DIR.glob("*.npz")} == before
