@@ -80,11 +80,14 @@ def _fence(text: str) -> tuple[float, ...]:
     return vals
 
 
-def _add_flight_options(p: argparse.ArgumentParser, ctrl_default: str | None) -> None:
+def _add_flight_options(p: argparse.ArgumentParser, ctrl_default: str | None, ctrl_help: str = "") -> None:
     from quadlink.control import PRESET_NAMES, controller_names
 
     p.add_argument(
-        "--ctrl", choices=controller_names(), default=ctrl_default, help="controller (default: %(default)s)"
+        "--ctrl",
+        choices=controller_names(),
+        default=ctrl_default,
+        help=f"controller (default: {ctrl_help or '%(default)s'})",
     )
     p.add_argument("--duration", type=_positive_float, help="flight time [s] (default: the trajectory's own)")
     p.add_argument("--rate", type=_positive_float, default=250.0, help="control rate [Hz] (default: 250)")
@@ -200,7 +203,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo = sub.add_parser(
         "demo", help="start sim-vehicle --lockstep and fly the thesis trajectory (one command)"
     )
-    _add_flight_options(demo, None)
+    _add_flight_options(demo, None, "almsmc, or asmc when its weights are not installed")
     demo.add_argument("--traj", choices=REFERENCE_NAMES, default="thesis", help="reference trajectory")
     demo.add_argument(
         "--log", metavar="DIR", default="demo_out", help="output directory (default: ./demo_out)"

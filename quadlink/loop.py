@@ -6,7 +6,7 @@ actuate, on the *vehicle's* clock (the observation's time), never the wall clock
 trajectory from its beginning.
 
 A plant port is anything with ``observe() -> Observation`` and ``actuate(ControlOutput)``:
-``quadlink.link.MavlinkPort`` over MAVLink, ``gains.inprocess.InProcessPort`` in one process.
+``quadlink.link.MavlinkPort`` over MAVLink, ``sim_vehicle.inprocess.InProcessPort`` in one process.
 """
 
 from __future__ import annotations

@@ -195,7 +195,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="exit after S simulated seconds (wall seconds with --lockstep)",
     )
     phys = ap.add_argument_group("vehicle and environment")
-    phys.add_argument("--vehicle", metavar="FILE", help="TOML vehicle file ([vehicle], [sim] tables)")
+    phys.add_argument(
+        "--vehicle", metavar="FILE", help="TOML vehicle file ([airframe], [truth], [sim] tables)"
+    )
     phys.add_argument("--disturbance", choices=("none", "thesis"), help="lumped matched disturbance")
     phys.add_argument("--wind", type=_nonneg, metavar="SPEED", help="mean wind speed [m/s]")
     phys.add_argument("--wind-dir", type=_finite, metavar="DEG", help="direction the wind blows from [deg]")

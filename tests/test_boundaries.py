@@ -32,7 +32,7 @@ def test_flight_path_imports_no_torch_vehicle_gains_or_numba() -> None:
             "from quadlink import cli, fly, link, loop\n"
             "from quadlink.control.factory import make_controller\n"
             "from quadlink.model import NominalModel\n"
-            "for name in ('smc', 'asmc', 'abpsmc', 'almsmc', 'arbfsmc', 'arbfsmc-online'):\n"
+            "for name in ('smc', 'asmc', 'abpsmc', 'almsmc', 'arbfsmc', 'arbfsmc-online', 'stsmc', 'se3'):\n"
             "    make_controller(name, NominalModel())\n"
         )
     )
