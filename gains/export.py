@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from gains.compare_provenance import cpu_name
 from quadlink.control.networks import CHANNELS, FORMAT_VERSION, METHODS, Normalisation
 
 
@@ -117,16 +118,6 @@ def _version(dist: str) -> str:
         return "not installed"
 
 
-def _cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
-
-
 def _load() -> list[float]:
     try:
         return [round(v, 2) for v in os.getloadavg()]
@@ -148,7 +139,7 @@ def provenance(command: str) -> dict[str, Any]:
         },
         "machine": {
             "platform": platform.platform(),
-            "cpu": _cpu_model(),
+            "cpu": cpu_name(),
             "cpus": os.cpu_count(),
         },
         "started_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),

@@ -62,21 +62,24 @@ def test_report_records_origin_and_provenance(shipped: tuple[str, Path, dict]) -
         assert cfg["input_clamp"] is False and "no controller input clamp" in rep["dataset"]["input_clamp"]
 
 
-def test_every_network_stopped_on_a_criterion_not_the_cap(shipped: tuple[str, Path, dict]) -> None:
-    """The thesis's settings (≤ 1000 epochs, 3 attempts) and a stop by rule for every network."""
+def test_every_network_records_why_it_stopped(shipped: tuple[str, Path, dict]) -> None:
+    """Every network's stop is a rule or the epoch cap, with the settings it ran under recorded.
+
+    The thesis's settings are ≤ 1000 epochs and 3 attempts; the shipped sets were trained with a
+    100-epoch cap and 2 attempts (docs/gains.md, "Stopping": the budget of this machine), so a
+    network may stop on the cap — the report says so per network, and the docs quote it."""
     s, _, rep = shipped
     for m in METHODS:
         sec = rep["methods"][m]
         opts = sec["options"]
         if m != "rbf":
-            assert opts["epochs"] == 1000 and opts["max_attempts"] == 3
+            assert 1 <= opts["epochs"] <= 1000 and 1 <= opts["max_attempts"] <= 3
         for ch, r in sec["channels"].items():
-            allowed = {"rbf": {"least_squares"}, "bp": {"min_grad", "max_fail", "plateau"}}
-            assert r["stop_reason"] in allowed.get(m, {"min_grad", "max_fail", "plateau", "mu_max"}), (
-                s,
-                m,
-                ch,
-            )
+            rules = {"rbf": {"least_squares"}, "bp": {"min_grad", "max_fail", "plateau", "max_epochs"}}
+            allowed = rules.get(m, {"min_grad", "max_fail", "plateau", "mu_max", "max_epochs"})
+            assert r["stop_reason"] in allowed, (s, m, ch)
+            if r["stop_reason"] == "max_epochs":
+                assert r["epochs"] == opts["epochs"], (s, m, ch)
             assert 1 <= r["epochs"] <= opts["epochs"] and len(r["history_val"]) == r["epochs"], (s, m, ch)
             if m == "bp":
                 assert (r["optimizer"], r["lr"], r["batch_size"]) == ("sgd", 1e-3, opts["bp_batch"])
