@@ -396,7 +396,7 @@ def test_thesis_quick_end_to_end(thesis_run):
 
 
 def test_quick_fails_when_a_controller_cannot_be_built(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr("gains.compare_variants.weights_file", lambda *a: None)
+    monkeypatch.setenv("QUADLINK_WEIGHTS_DIR", str(tmp_path / "no-weights"))  # the networks cannot load
     rc = compare.main(["--suite", "thesis", "--quick", "--quiet", "--out", str(tmp_path)])
     assert rc == 1 and "--quick needs every controller" in capsys.readouterr().err
 

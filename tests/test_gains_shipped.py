@@ -80,7 +80,9 @@ def test_every_network_records_why_it_stopped(shipped: tuple[str, Path, dict]) -
             assert r["stop_reason"] in allowed, (s, m, ch)
             if r["stop_reason"] == "max_epochs":
                 assert r["epochs"] == opts["epochs"], (s, m, ch)
-            assert 1 <= r["epochs"] <= opts["epochs"] and len(r["history_val"]) == r["epochs"], (s, m, ch)
+            assert 1 <= r["epochs"] <= opts["epochs"], (s, m, ch)
+            if m != "rbf":  # RBF's history is one entry per grid size tried, of its one solve
+                assert len(r["history_val"]) == r["epochs"], (s, m, ch)
             if m == "bp":
                 assert (r["optimizer"], r["lr"], r["batch_size"]) == ("sgd", 1e-3, opts["bp_batch"])
                 assert r["steps"] == r["epochs"] * -(-int(0.7 * 1_000_000) // r["batch_size"])
