@@ -44,6 +44,8 @@ def _flight() -> str:
     if not p.is_file():
         return "_run `python -m gains.experiments.gains_in_flight`._"
     d = json.loads(p.read_text())
+    if "_config" not in d:  # written by an older version of the experiment
+        return f"_`{p.relative_to(ROOT)}` predates its experiment's current output: rerun its command._"
     cfg = d.pop("_config")
     lines = [
         f"Source: `python -m gains.experiments.gains_in_flight` (duration {cfg['duration']} s, disturbance "
@@ -67,6 +69,8 @@ def _bpconv() -> str:
     if not p.is_file():
         return "_run `python -m gains.experiments.bp_convergence`._"
     d = json.loads(p.read_text())
+    if "_config" not in d:  # written by an older version of the experiment
+        return f"_`{p.relative_to(ROOT)}` predates its experiment's current output: rerun its command._"
     cfg = d.pop("_config")
     chans = list(next(iter(d.values()))["final_val_nmse"])
     lines = [
@@ -128,6 +132,8 @@ def _mavlink() -> str:
     if not p.is_file():
         return f"_run `{cmd}`._"
     d = json.loads(p.read_text())
+    if "_config" not in d:  # written by an older version of the experiment
+        return f"_`{p.relative_to(ROOT)}` predates its experiment's current output: rerun its command._"
     cfg = d.pop("_config")
     lines = [
         f"Source: `{cmd}` (thesis trajectory 0-{cfg['duration']:g} s, lockstep, seed {cfg['seed']}) "
