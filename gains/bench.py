@@ -585,14 +585,15 @@ def bench_train(n: int) -> dict[str, Any]:
     return res
 
 
-def training_report_minutes() -> tuple[float, str] | None:
-    """(wall minutes, which report) of the last ``quadlink train`` run that trained all three
-    methods, from its ``report.json`` (``provenance.wall_seconds``), when a shipped report has it."""
+def training_report_minutes() -> tuple[float, str, str] | None:
+    """(wall minutes, which report, its LM settings "epochs E, attempts A") of the longest shipped
+    ``quadlink train`` run that trained all three methods, from its ``report.json``
+    (``provenance.wall_seconds``), when a shipped report has it."""
     roots = (
         Path(__file__).resolve().parents[1] / "quadlink" / "control" / "weights",
         Path(__file__).resolve().parent / "weights",
     )
-    best: tuple[float, str] | None = None
+    best: tuple[float, str, str] | None = None
     for root in roots:
         for f in sorted(root.glob("**/report.json")):
             try:
@@ -603,7 +604,9 @@ def training_report_minutes() -> tuple[float, str] | None:
             if not isinstance(wall, (int, float)) or set(rep.get("methods", {})) < {"bp", "lm", "rbf"}:
                 continue
             if best is None or wall / 60.0 > best[0]:
-                best = (wall / 60.0, str(f.relative_to(root.parent)))
+                o = rep["methods"]["lm"].get("options", {})
+                settings = f"epochs {o.get('epochs', '?')}, attempts {o.get('max_attempts', '?')}"
+                best = (wall / 60.0, str(f.relative_to(root.parent)), settings)
     return best
 
 
@@ -653,12 +656,16 @@ def train_rows(r: dict[str, Any]) -> list[Row]:
     rows.append(
         Row(
             "train",
-            "quadlink train --method all, thesis settings",
+            "quadlink train --method all (shipped run)",
             mins if mins else float("nan"),
             "min",
-            target=f"≤ {TARGET_TRAIN_MIN:g} min",
-            met=None if mins is None else mins <= TARGET_TRAIN_MIN,
-            note=f"from {rep[1]}" if rep else "no training report with a wall time: not measured",
+            target=f"≤ {TARGET_TRAIN_MIN:g} min at the thesis settings (epochs 1000, attempts 3)",
+            met=None if rep is None or rep[2] != "epochs 1000, attempts 3" else mins <= TARGET_TRAIN_MIN,
+            note=(
+                f"from {rep[1]} ({rep[2]}; not the thesis settings unless 1000/3)"
+                if rep
+                else "no training report with a wall time: not measured"
+            ),  # fmt: skip
         )
     )
     return rows
