@@ -394,16 +394,10 @@ def inprocess_rows(r: dict[str, Any]) -> list[Row]:
 
 
 def _time_us(fn: Any, repeat: int) -> float:
-    """Best of 3 mean call times [µs].  (gains.bench_nets, the training helper's module, has the same
-    few lines; kept here so that this report does not depend on that module's private names.)"""
-    fn()  # warm-up
-    best = float("inf")
-    for _ in range(3):
-        t0 = time.perf_counter()
-        for _ in range(repeat):
-            fn()
-        best = min(best, (time.perf_counter() - t0) / repeat)
-    return best * 1e6
+    """Best of 3 mean call times [µs] (the one timer, :func:`gains.bench_nets.time_us`)."""
+    from gains.bench_nets import time_us
+
+    return time_us(fn, repeat)
 
 
 def batched_bp(e: np.ndarray, edot: np.ndarray) -> Any:

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 
-def _time_us(fn: Any, repeat: int) -> float:
+def time_us(fn: Any, repeat: int) -> float:
     fn()  # warm-up
     best = float("inf")
     for _ in range(3):
@@ -85,13 +85,13 @@ def bench_networks(n_train: int = 700_000, repeat: int = 2000, training: bool = 
     e, ed = 0.05, -0.1
     for m in METHODS:
         gains = load_gains(m)
-        out["gain_eval_us"][m] = _time_us(
+        out["gain_eval_us"][m] = time_us(
             lambda gains=gains: [g.update(0.0, 0.004, e, ed, 0.02, 1.0) for g in gains], repeat
         )
         tfns = _torch_nets(m)
         x = torch.tensor([e, ed], dtype=torch.float64)
         with torch.no_grad():
-            out["torch_eval_us"][m] = _time_us(lambda tfns=tfns, x=x: [f(x) for f in tfns], repeat)
+            out["torch_eval_us"][m] = time_us(lambda tfns=tfns, x=x: [f(x) for f in tfns], repeat)
         np_k = [g.update(0.0, 0.004, e, ed, 0.02, 1.0) for g in gains]
         with torch.no_grad():
             t_k = [f(x) for f in tfns]
@@ -111,7 +111,7 @@ def bench_networks(n_train: int = 700_000, repeat: int = 2000, training: bool = 
             t[0] += 0.004
             ctrl.update(t[0], state, r)
 
-        out["controller_step_us"][name] = _time_us(step, max(repeat // 4, 50))
+        out["controller_step_us"][name] = time_us(step, max(repeat // 4, 50))
     if training:
         out.update(_bench_training(n_train))
     return out
