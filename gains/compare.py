@@ -61,7 +61,7 @@ from gains.compare_variants import (
     weights_file,
 )
 from gains.scenarios import SCENARIO_NAMES, SCENARIOS, get_scenarios
-from gains.sweep import RunResult, RunSpec, make_executor, run_one, run_sweep
+from gains.sweep import RunCache, RunResult, RunSpec, make_executor, run_one, run_sweep
 
 log = logging.getLogger(__name__)
 
@@ -135,6 +135,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dask", metavar="ADDRESS", help="run on an existing Dask cluster (scheduler address)")
     p.add_argument("--mavlink", action="store_true", help="fly over MAVLink (a sim-vehicle process per run)")
     p.add_argument("--out", metavar="DIR", help="output directory (default compare_<suite>)")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="reuse the finished runs kept in DIR/runs by an earlier (interrupted or split) run of "
+        "the same plan; fly only the rest",
+    )
     p.add_argument("--quick", action="store_true", help="short CI run that checks its own outputs")
     p.add_argument("--dry-run", action="store_true", help="print the plan and the time estimate, fly nothing")
     p.add_argument("--no-plots", action="store_true", help="write no figures")
@@ -403,7 +409,10 @@ def build_summary(
     wall: float,
     ci: str,
     specs: list[RunSpec],
+    resumed: dict[str, int] | None = None,
 ) -> dict[str, Any]:
+    """The summary of a sweep.  resumed: {commit: runs} of the runs reused from the run cache
+    (``--resume``), recorded in the header beside this run's own commit."""
     suite = thesis if settings["suite"] == "thesis" else fronts
     header = {
         "schema": SCHEMA,
@@ -426,6 +435,13 @@ def build_summary(
         "failed": sum(not r.ok for r in results),
         "wall_s": wall,
     }
+    if resumed:
+        header["resumed"] = {
+            "runs": sum(resumed.values()),
+            "by_commit": resumed,
+            "note": "runs reused from DIR/runs (--resume), flown by the commits listed; wall_s counts "
+            "this invocation only",
+        }
     vs_keys = None if settings["suite"] == "fronts" else _thesis_vs_keys()
     scen = summarize(results, suite.reference, ci, **({"vs_keys": vs_keys} if vs_keys else {}))
     summary: dict[str, Any] = {"header": header, "scenarios": scen}
@@ -469,8 +485,20 @@ def header_text(summary: dict[str, Any]) -> str:
             f"Scoring: {h['scoring']}. Statistics: {h['statistics']['method']}, "
             f"{round(100 * h['statistics']['confidence'])} %; {h['statistics']['tie_rule']}.",
             f"Network weights flown (SHA-256): {weights}.",
+            *_resumed_text(h),
         ]
     )
+
+
+def _resumed_text(h: dict[str, Any]) -> list[str]:
+    r = h.get("resumed")
+    if not r:
+        return []
+    by = ", ".join(f"`{(c or 'unknown')[:12]}` {n}" for c, n in r["by_commit"].items())
+    return [
+        f"Resumed: {r['runs']} of the {h['runs']} runs were reused from an earlier invocation "
+        f"(`--resume`; runs per commit: {by}); the wall time counts this invocation only."
+    ]
 
 
 def render_blocks(summary: dict[str, Any]) -> dict[str, str]:
@@ -677,6 +705,22 @@ def _update_page(args: argparse.Namespace, blocks: dict[str, str]) -> int:
     return 0
 
 
+def _resumed(specs: list[RunSpec], directory: Path) -> tuple[dict[int, RunResult], dict[str, int]]:
+    """The results of ``specs`` kept in the run cache ``directory`` ({index: result}) and how many
+    each commit flew ({commit: runs})."""
+    done: dict[int, RunResult] = {}
+    commits: dict[str, int] = {}
+    if not directory.is_dir():
+        return done, commits
+    cache = RunCache(directory)
+    for i, spec in enumerate(specs):
+        hit = cache.load(spec)
+        if hit is not None:
+            done[i] = hit[0]
+            commits[str(hit[1])] = commits.get(str(hit[1]), 0) + 1
+    return done, commits
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
@@ -714,26 +758,41 @@ def main(argv: list[str] | None = None) -> int:
                 file=sys.stderr,
             )
             return 2
+    cache = None if args.dry_run else RunCache(out / "runs", provenance()["git"]["commit"])
+    done, resumed = _resumed(specs, out / "runs") if args.resume else ({}, {})
+    if cache is not None and not args.resume:
+        cache.clear()  # a fresh sweep never reuses runs silently
+    if args.resume:
+        print(
+            f"quadlink compare: resuming: {len(done)} of {len(specs)} runs kept in {out}/runs",
+            file=sys.stderr,
+        )
+    todo = [s for i, s in enumerate(specs) if i not in done]
     command = "quadlink compare" + ("" if not argv else " " + shlex.join(argv))
     where = f"Dask cluster {args.dask}" if args.dask else f"{args.jobs} worker processes"
     est = None
-    if args.dry_run or not args.quick:
-        est = estimate(specs, calibrate(specs), args.jobs)
-    print(plan_line(specs, settings, est, where), file=sys.stderr, flush=True)
+    if (args.dry_run or not args.quick) and todo:
+        est = estimate(todo, calibrate(todo), args.jobs)
+    print(plan_line(todo, settings, est, where), file=sys.stderr, flush=True)
     if args.dry_run:
         return 0
     t0 = time.perf_counter()
     try:
         with make_executor(args.jobs, args.dask) as ex:
-            results = run_sweep(specs, ex, quiet=args.quiet)
+            results = run_sweep(specs, ex, quiet=args.quiet, cache=cache, done=done)
     except RuntimeError as exc:
         print(f"quadlink compare: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("quadlink compare: interrupted", file=sys.stderr)
+        kept = len(list((out / "runs").glob("*" + RunCache.SUFFIX)))
+        print(
+            f"quadlink compare: interrupted; {kept} finished runs kept in {out}/runs "
+            "(the same command with --resume flies the rest)",
+            file=sys.stderr,
+        )
         return 130
     wall = time.perf_counter() - t0
-    summary = build_summary(results, settings, command, wall, args.ci, specs)
+    summary = build_summary(results, settings, command, wall, args.ci, specs, resumed)
     files = write_outputs(summary, out, results, plots=not args.no_plots)
     blocks = render_blocks(summary)
     rc = _update_page(args, blocks)

@@ -18,11 +18,13 @@ it left the flight envelope (:func:`divergence`), ended early, or gave a non-fin
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import io
 import logging
 import math
 import multiprocessing as mp
 import os
+import pickle
 import sys
 import tempfile
 import time
@@ -403,23 +405,85 @@ class _NoBar:
         pass
 
 
+class RunCache:
+    """Finished runs of a sweep kept on disk, one file per :class:`RunSpec`, so that an interrupted
+    or split sweep loses nothing: ``quadlink compare --resume`` flies only the specs not in it.
+
+    ``directory`` (``--out DIR``/runs) holds ``<sha256 of the spec>.pkl`` files — the spec, its
+    :class:`RunResult` and the commit that flew it — written atomically (temporary file, then
+    rename) as each run finishes, and a ``.gitignore`` so the cache is never committed with the
+    results.  They are pickles: load only a directory you wrote.  A worker that died is not cached
+    (its spec is flown again); a failed flight is a result and is.
+    """
+
+    SUFFIX = ".pkl"
+
+    def __init__(self, directory: str | Path, commit: str | None = None) -> None:
+        self.dir = Path(directory)
+        self.commit = commit
+        self.dir.mkdir(parents=True, exist_ok=True)
+        (self.dir / ".gitignore").write_text("*\n")
+
+    @staticmethod
+    def key(spec: RunSpec) -> str:
+        return hashlib.sha256(repr(spec).encode()).hexdigest()[:32]
+
+    def clear(self) -> None:
+        for f in self.dir.glob("*" + self.SUFFIX):
+            f.unlink()
+
+    def load(self, spec: RunSpec) -> tuple[RunResult, str | None] | None:
+        """(result, commit that flew it) of ``spec``, or None (absent, unreadable or another spec)."""
+        try:
+            with open(self.dir / (self.key(spec) + self.SUFFIX), "rb") as fh:
+                entry = pickle.load(fh)
+        except (OSError, EOFError, pickle.UnpicklingError, AttributeError, ImportError, TypeError):
+            return None
+        if (
+            not isinstance(entry, dict)
+            or entry.get("spec") != spec
+            or not isinstance(entry.get("result"), RunResult)
+        ):
+            return None
+        return entry["result"], entry.get("commit")
+
+    def store(self, result: RunResult) -> None:
+        path = self.dir / (self.key(result.spec) + self.SUFFIX)
+        tmp = path.with_suffix(".tmp")
+        with open(tmp, "wb") as fh:
+            pickle.dump({"spec": result.spec, "result": result, "commit": self.commit}, fh, protocol=4)
+        os.replace(tmp, path)
+
+
 def run_sweep(
     specs: list[RunSpec],
     executor: Executor,
     quiet: bool = False,
     fn: Callable[[RunSpec], RunResult] = run_one,
+    cache: RunCache | None = None,
+    done: dict[int, RunResult] | None = None,
 ) -> list[RunResult]:
-    """Submit every spec to ``executor`` and collect the results (in the order of ``specs``)."""
-    futures: dict[Future[RunResult], int] = {executor.submit(fn, s): i for i, s in enumerate(specs)}
-    results: list[RunResult | None] = [None] * len(specs)
-    failed = 0
+    """Submit every spec to ``executor`` and collect the results (in the order of ``specs``).
+
+    done: results already known by index (a resumed sweep: not flown again); cache: where each
+    finished result is stored as it arrives."""
+    known = dict(done or {})
+    futures: dict[Future[RunResult], int] = {
+        executor.submit(fn, s): i for i, s in enumerate(specs) if i not in known
+    }
+    results: list[RunResult | None] = [known.get(i) for i in range(len(specs))]
+    failed = sum(not r.ok for r in known.values())
     with progress_bar(len(specs), quiet) as bar:
+        bar.update(len(known))
         for fut in as_completed(futures):
             i = futures[fut]
             try:
                 r = fut.result()
             except Exception as exc:  # a worker that died (killed, out of memory) fails its run only
                 r = RunResult(specs[i], False, f"worker error: {type(exc).__name__}: {exc}")
+            else:
+                if cache is not None:
+                    cache.store(r)
             results[i] = r
             failed += not r.ok
             bar.update(1)

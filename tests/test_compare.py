@@ -629,3 +629,35 @@ def test_render_of_both_suites_says_where_each_claim_holds(thesis_run, fronts_ru
     )
     assert text.count("\n| ") == 1 + len(CLAIMS)  # the header and one row per claim
     assert "| not checkable |" in text  # the networks were not flown: nothing is said about their claims
+
+
+def _without_wall(obj):
+    """A summary without its wall-time statistics (the only figures two invocations may differ in)."""
+    if isinstance(obj, dict):
+        return {k: _without_wall(v) for k, v in obj.items() if k != "wall_s"}
+    return [_without_wall(v) for v in obj] if isinstance(obj, list) else obj
+
+
+def test_an_interrupted_sweep_resumes_from_its_kept_runs(tmp_path, capsys):
+    """Each finished run is kept in DIR/runs as it arrives; --resume flies only the missing ones and
+    gives the same numbers; without --resume the kept runs are never reused."""
+    out = tmp_path / "out"
+    argv = ["--suite", "fronts", "--families", "smc", "--scenarios", "lumped", "--levels", "1,2", "--mu", "zero",
+            "--seeds", "2", "--duration", "1", "--no-plots", "--quiet", "--jobs", "1", "--out", str(out)]  # fmt: skip
+    assert compare.main(argv) == 0
+    first = json.loads((out / "summary.json").read_text())
+    kept = sorted((out / "runs").glob("*.pkl"))
+    assert len(kept) == first["header"]["runs"] == 4 and (out / "runs" / ".gitignore").read_text() == "*\n"
+    kept[0].unlink()  # as if the sweep had been interrupted before this run finished
+    capsys.readouterr()
+    assert compare.main([*argv, "--resume"]) == 0
+    err = capsys.readouterr().err
+    assert "resuming: 3 of 4 runs" in err and "plan: suite fronts, 1 runs" in err
+    again = json.loads((out / "summary.json").read_text())
+    assert again["header"]["resumed"]["runs"] == 3
+    assert _without_wall(again["scenarios"]) == _without_wall(first["scenarios"])
+    assert "Resumed: 3 of the 4 runs" in compare.header_text(again)
+    assert (
+        compare.main(argv) == 0 and "resumed" not in json.loads((out / "summary.json").read_text())["header"]
+    )
+    assert "resuming" not in capsys.readouterr().err
