@@ -68,13 +68,20 @@ def _inside(sv: list[float], rv: list[float]) -> bool:
     )
 
 
+_ndarray = np.ndarray
+
+
 def usable_inputs(t: float, state: np.ndarray, ref: RefSample) -> tuple[list[float], list[float]] | None:
     """(state as 12 floats, reference as 12 floats x_d, y_d, z_d, ẋ_d, ..., z̈_d, ψ_d, ψ̇_d, ψ̈_d), or
     None when the time, state or reference is malformed, non-finite or outside the envelope (the
     controller then holds its last good command)."""
     try:
-        sv = state.tolist() if isinstance(state, np.ndarray) else [float(c) for c in state]
-        rv = [*_floats(ref.pos), *_floats(ref.vel), *_floats(ref.acc)]
+        sv = state.tolist() if type(state) is _ndarray else _floats(state)
+        pos, vel, acc = ref.pos, ref.vel, ref.acc
+        if type(pos) is _ndarray and type(vel) is _ndarray and type(acc) is _ndarray:  # RefSample's own
+            rv = pos.tolist() + vel.tolist() + acc.tolist()
+        else:
+            rv = [*_floats(pos), *_floats(vel), *_floats(acc)]
         rv += (float(ref.yaw), float(ref.yaw_rate), float(ref.yaw_acc))
     except (AttributeError, TypeError, ValueError):
         return None

@@ -120,21 +120,6 @@ class Normalisation:
         k = np.where(np.isfinite(k), k, self.k_max)
         return np.clip(k, self.k_min, self.k_max)
 
-    def inputs_scalar(self, e: float, edot: float) -> tuple[float, float]:
-        """Finite (e, ė) → clipped, normalised (x0, x1) without numpy arrays (the per-step path)."""
-        lo0, lo1 = self._lo
-        hi0, hi1 = self._hi
-        x0 = min(max(e, lo0), hi0)
-        x1 = min(max(edot, lo1), hi1)
-        return 2.0 * (x0 - lo0) / (hi0 - lo0) - 1.0, 2.0 * (x1 - lo1) / (hi1 - lo1) - 1.0
-
-    def output_scalar(self, y: float) -> float:
-        """Normalised output → k clamped to [k_min, k_max]; non-finite → k_max."""
-        k = self.out_lo + (y + 1.0) * 0.5 * (self.out_hi - self.out_lo)
-        if not math.isfinite(k):
-            return self.k_max
-        return min(max(k, self.k_min), self.k_max)
-
     def targets(self, k: np.ndarray) -> np.ndarray:
         """k → normalised training target (inverse of :meth:`outputs` without the clamp)."""
         return 2.0 * (np.asarray(k, dtype=float) - self.out_lo) / (self.out_hi - self.out_lo) - 1.0
@@ -282,7 +267,9 @@ class StepNetworks:
         self.nets = [n for n, _ in nets]
         self.norms = [m for _, m in nets]
         self._plans: dict[tuple[int, ...], _Plan] = {}
-        self._cache: list[tuple[float, float, float] | None] = [None] * len(nets)  # (e, ė, y or -1)
+        # per channel (lo_e, lo_ė, hi_e, hi_ė, hi_e − lo_e, hi_ė − lo_ė) of the input normalisation
+        self._scal = [(*m._lo, *m._hi, m._hi[0] - m._lo[0], m._hi[1] - m._lo[1]) for m in self.norms]
+        self._cache: list[tuple[float, float, float] | None] = [None] * len(nets)  # (e, ė, y)
         self._phi: list[tuple[float, float, np.ndarray] | None] = [None] * len(nets)
 
     def _plan(self, idx: tuple[int, ...]) -> _Plan:
@@ -292,32 +279,44 @@ class StepNetworks:
         return plan
 
     def _inputs(self, idx: tuple[int, ...], e: tuple[float, ...], edot: tuple[float, ...]) -> list[float]:
+        """Finite (e, ė) of channels idx → clipped and normalised [x0, x1, x0', x1', ...] (``mapminmax``
+        to [-1, 1], :meth:`Normalisation.inputs` in scalar math: the per-step path)."""
         xs: list[float] = []
+        scal = self._scal
         for i, a, b in zip(idx, e, edot, strict=True):
-            xs.extend(self.norms[i].inputs_scalar(a, b))
+            lo0, lo1, hi0, hi1, w0, w1 = scal[i]
+            xs.append(2.0 * (min(max(a, lo0), hi0) - lo0) / w0 - 1.0)
+            xs.append(2.0 * (min(max(b, lo1), hi1) - lo1) / w1 - 1.0)
         return xs
 
     def prefetch(self, idx: tuple[int, ...], e: tuple[float, ...], edot: tuple[float, ...]) -> None:
         """Evaluate channels ``idx`` at (e, ė) now; their gains then find the result.  Channels with
         a non-finite input are left out (their gain handles it)."""
-        ok = [
-            j for j, (a, b) in enumerate(zip(e, edot, strict=True)) if math.isfinite(a) and math.isfinite(b)
-        ]
-        if len(ok) != len(idx):
-            idx, e, edot = tuple(idx[j] for j in ok), tuple(e[j] for j in ok), tuple(edot[j] for j in ok)
-        if not idx:
-            return
-        plan = self._plan(idx)
+        if not math.isfinite(sum(e) + sum(edot)):  # a non-finite input (or an overflowing sum): filter
+            ok = [
+                j
+                for j, (a, b) in enumerate(zip(e, edot, strict=True))
+                if math.isfinite(a) and math.isfinite(b)
+            ]
+            if len(ok) != len(idx):
+                idx, e, edot = tuple(idx[j] for j in ok), tuple(e[j] for j in ok), tuple(edot[j] for j in ok)
+            if not idx:
+                return
+        plan = self._plans.get(idx)
+        if plan is None:
+            plan = self._plan(idx)
         xs = self._inputs(idx, e, edot)
+        cache = self._cache
         if plan.kind == "rbf":
             phi = plan.features(xs)
+            offs = plan.offsets
             for j, i in enumerate(idx):
-                self._phi[i] = (e[j], edot[j], phi[plan.offsets[j] : plan.offsets[j + 1]])
+                self._phi[i] = (e[j], edot[j], phi[offs[j] : offs[j + 1]])
             ys = (plan.wts.dot(phi) + plan.bias).tolist()
         else:
             ys = plan.outputs(xs)
         for i, a, b, y in zip(idx, e, edot, ys, strict=True):
-            self._cache[i] = (a, b, y)
+            cache[i] = (a, b, y)
 
     def output(self, i: int, e: float, edot: float) -> float:
         """Normalised network output of channel i at finite (e, ė) (the prefetched value if it was
@@ -367,6 +366,7 @@ class NetworkGain:
         self.scale = scale
         self.step = step if step is not None else StepNetworks([(net, norm)])
         self.index = index if step is not None else 0
+        self._out = (norm.out_lo, norm.out_hi - norm.out_lo, norm.k_min, norm.k_max)
 
     def reset(self) -> None:
         """Nothing to reset (the offline networks have no state)."""
@@ -388,9 +388,19 @@ class NetworkGain:
 
     def update(self, t: float, dt: float, e: float, edot: float, s: float, u_l: float) -> float:
         """k for this step [channel units of the control law]; always finite, in scale·[k_min, k_max]."""
-        if not (math.isfinite(e) and math.isfinite(edot)):
+        c = self.step._cache[self.index]
+        if c is not None and c[0] == e and c[1] == edot:  # prefetched (only finite inputs are)
+            y = c[2]
+        elif math.isfinite(e) and math.isfinite(edot):
+            y = self.step.output(self.index, e, edot)
+        else:
             return self.scale * self.norm.k_max
-        return self.scale * self.norm.output_scalar(self.step.output(self.index, e, edot))
+        # normalised output → k clamped to [k_min, k_max] (Normalisation.outputs, scalar); non-finite → k_max
+        lo, span, k_min, k_max = self._out
+        k = lo + (y + 1.0) * 0.5 * span
+        if not math.isfinite(k):
+            return self.scale * k_max
+        return self.scale * min(max(k, k_min), k_max)
 
 
 @dataclass(frozen=True)

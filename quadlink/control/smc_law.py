@@ -15,7 +15,8 @@ from __future__ import annotations
 from quadlink.control.api import ChannelOutput
 from quadlink.control.modulation_gain import ModulationGain
 from quadlink.control.params import ChannelParams
-from quadlink.control.sliding_surface import sat, sliding_surface
+
+_new = tuple.__new__  # ChannelOutput(...) without the generated __new__'s Python frame
 
 
 class SlidingModeChannel:
@@ -41,8 +42,11 @@ class SlidingModeChannel:
         e, edot: error and its rate; ref_acc: r̈; f, g: drift and input gain of ẍ = f + g·u
         (g ≠ 0; the callers guard it).  Returns :class:`ChannelOutput`.
         """
-        s = sliding_surface(e, edot, self.beta)
-        u_l = (ref_acc - self.beta * edot - self.mu * s - f) / g  # Eq. 4.10 / 4.77
+        beta = self.beta
+        s = edot + beta * e  # Eq. 4.2 (sliding_surface.sliding_surface, inlined: runs 6x per step)
+        u_l = (ref_acc - beta * edot - self.mu * s - f) / g  # Eq. 4.10 / 4.77
         k = self.gain.update(t, dt, e, edot, s, u_l)
-        u = u_l - k * sat(s / self.eps) / g  # Eq. 4.9 + 4.11 (sat, see docs/thesis.md)
-        return ChannelOutput(u, u_l, k, s, e, edot)
+        x = s / self.eps  # sat(s/ε) (sliding_surface.sat, inlined), see docs/thesis.md
+        x = 1.0 if x > 1.0 else -1.0 if x < -1.0 else x
+        u = u_l - k * x / g  # Eq. 4.9 + 4.11
+        return _new(ChannelOutput, (u, u_l, k, s, e, edot))
