@@ -43,7 +43,8 @@ class NominalModel:
     d: float = 7.15e-7
     l: float = 0.26
     omega_max: float = 0.0  # 0 → default: full thrust = 2 × hover thrust
-    _alloc_inv: tuple[tuple[float, ...], ...] = field(init=False, repr=False, compare=False, default=())
+    _alloc_inv: tuple[float, ...] = field(init=False, repr=False, compare=False, default=())  # A⁻¹ row-major
+    _top: float = field(init=False, repr=False, compare=False, default=0.0)  # Ω_max²
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -59,7 +60,8 @@ class NominalModel:
         if self.omega_max == 0.0:
             object.__setattr__(self, "omega_max", math.sqrt(2.0 * self.mass * self.g / (4.0 * self.b)))
         inv = np.linalg.inv(self.allocation_matrix())  # A⁻¹ once (relative_rotor_speed runs every step)
-        object.__setattr__(self, "_alloc_inv", tuple(tuple(float(v) for v in row) for row in inv))
+        object.__setattr__(self, "_alloc_inv", tuple(float(v) for v in inv.ravel()))
+        object.__setattr__(self, "_top", self.omega_max * self.omega_max)
 
     @property
     def hover_thrust(self) -> float:
@@ -89,20 +91,24 @@ class NominalModel:
 
     def relative_rotor_speed(self, u: np.ndarray | Sequence[float]) -> float:
         """Ω_r = −Ω1 + Ω2 − Ω3 + Ω4 [rad/s] of the gyroscopic term (Eq. 3.24/3.25), nominal."""
-        u1, u2, u3, u4 = u.tolist() if isinstance(u, np.ndarray) else u
-        w1, w2, w3, w4 = self._speeds(u1, u2, u3, u4)
+        w1, w2, w3, w4 = self._speeds(*(u.tolist() if isinstance(u, np.ndarray) else u))
         return -w1 + w2 - w3 + w4
 
     def _speeds(self, u1: float, u2: float, u3: float, u4: float) -> tuple[float, float, float, float]:
         """Ω_i = sqrt(clip((A⁻¹U)_i, 0, Ω_max²)) with A⁻¹ precomputed (scalar math: one control step)."""
-        top = self.omega_max * self.omega_max
-        r0, r1, r2, r3 = self._alloc_inv
+        top = self._top
+        a00, a01, a02, a03, a10, a11, a12, a13, a20, a21, a22, a23, a30, a31, a32, a33 = self._alloc_inv
+        v1 = a00 * u1 + a01 * u2 + a02 * u3 + a03 * u4
+        v2 = a10 * u1 + a11 * u2 + a12 * u3 + a13 * u4
+        v3 = a20 * u1 + a21 * u2 + a22 * u3 + a23 * u4
+        v4 = a30 * u1 + a31 * u2 + a32 * u3 + a33 * u4
+        # min(max(v, 0), Ω_max²) as conditionals (same result, NaN included: it passes through)
         sqrt = math.sqrt
         return (
-            sqrt(min(max(r0[0] * u1 + r0[1] * u2 + r0[2] * u3 + r0[3] * u4, 0.0), top)),
-            sqrt(min(max(r1[0] * u1 + r1[1] * u2 + r1[2] * u3 + r1[3] * u4, 0.0), top)),
-            sqrt(min(max(r2[0] * u1 + r2[1] * u2 + r2[2] * u3 + r2[3] * u4, 0.0), top)),
-            sqrt(min(max(r3[0] * u1 + r3[1] * u2 + r3[2] * u3 + r3[3] * u4, 0.0), top)),
+            sqrt(0.0 if v1 < 0.0 else top if v1 > top else v1),
+            sqrt(0.0 if v2 < 0.0 else top if v2 > top else v2),
+            sqrt(0.0 if v3 < 0.0 else top if v3 > top else v3),
+            sqrt(0.0 if v4 < 0.0 else top if v4 > top else v4),
         )
 
     @classmethod

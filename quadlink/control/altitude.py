@@ -38,7 +38,9 @@ class AltitudeLaw:
         theta: float,
     ) -> ChannelOutput:
         """Returns the channel output with u = U1 (unsaturated) [N]."""
-        cc = max(math.cos(phi) * math.cos(theta), self.min_tilt_cos)  # guard of 1/(cosφcosθ), docs/thesis.md
+        cc = math.cos(phi) * math.cos(theta)
+        lo = self.min_tilt_cos
+        cc = lo if lo > cc else cc  # max(cc, lo): guard of 1/(cosφcosθ), docs/thesis.md
         e3 = z - z_d  # Eq. 4.40
         e3d = zdot - zdot_d
         return self.channel.update(t, dt, e3, e3d, zddot_d, -self.g, cc / self.mass)  # Eq. 4.44-4.46

@@ -181,7 +181,11 @@ class CascadeController:
         if inputs is None:
             return self._held()
         sv, rv = inputs
-        dt = 0.0 if self._t_prev is None else min(max(t - self._t_prev, 0.0), MAX_DT)
+        if self._t_prev is None:
+            dt = 0.0
+        else:  # clip(t − t_prev, 0, MAX_DT); conditionals instead of min(max()): same result, NaN too
+            dt = t - self._t_prev
+            dt = 0.0 if dt < 0.0 else MAX_DT if dt > MAX_DT else dt
         x, xd, y, yd, z, zd, phi, phid, th, thd, psi, psid = sv
         clamp = self.input_clamp
         u1_max, u2_max, u3_max, u4_max = self.limits
@@ -192,7 +196,9 @@ class CascadeController:
 
         # 1. altitude (Eq. 4.46 / 4.100), current attitude
         oz = self.altitude.update(t, dt, z, zd, rv[2], rv[5], rv[8], phi, th)
-        u1 = min(max(oz.u, 0.0), u1_max) if clamp else oz.u
+        u1 = oz.u
+        if clamp:
+            u1 = 0.0 if u1 < 0.0 else u1_max if u1 > u1_max else u1
         sat = u1 != oz.u
         # 2. position loop (Eq. 4.29-4.38) with this step's U1
         ox, oy = self.position.update(t, dt, (x, xd, y, yd), (rv[0], rv[3], rv[6], rv[1], rv[4], rv[7]), u1)
@@ -210,9 +216,9 @@ class CascadeController:
         # 5. saturation to the vehicle's limits (input_clamp)
         u2, u3, u4 = o_phi.u, o_th.u, o_psi.u
         if clamp:
-            u2 = min(max(u2, -u2_max), u2_max)
-            u3 = min(max(u3, -u3_max), u3_max)
-            u4 = min(max(u4, -u4_max), u4_max)
+            u2 = -u2_max if u2 < -u2_max else u2_max if u2 > u2_max else u2
+            u3 = -u3_max if u3 < -u3_max else u3_max if u3 > u3_max else u3
+            u4 = -u4_max if u4 < -u4_max else u4_max if u4 > u4_max else u4
             sat = sat or u2 != o_phi.u or u3 != o_th.u or u4 != o_psi.u
         if not math.isfinite(u1 + u2 + u3 + u4 + ox.k + oy.k + oz.k + o_phi.k + o_th.k + o_psi.k):
             return self._held()  # never output NaN regardless

@@ -125,5 +125,6 @@ class TrackingAdaptiveGain:
 
     def update(self, t: float, dt: float, e: float, edot: float, s: float, u_l: float) -> float:
         kb = _leak_step(self.kbar, dt, self.zeta1, self.zeta2 * abs(s))
-        self.kbar = min(max(kb, 0.0), self.k_max - self.k_min)
+        top = self.k_max - self.k_min
+        self.kbar = 0.0 if kb < 0.0 else top if kb > top else kb  # clip(kb, 0, k_max − k_min)
         return self.k_min + self.kbar

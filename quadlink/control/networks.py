@@ -285,8 +285,9 @@ class StepNetworks:
         scal = self._scal
         for i, a, b in zip(idx, e, edot, strict=True):
             lo0, lo1, hi0, hi1, w0, w1 = scal[i]
-            xs.append(2.0 * (min(max(a, lo0), hi0) - lo0) / w0 - 1.0)
-            xs.append(2.0 * (min(max(b, lo1), hi1) - lo1) / w1 - 1.0)
+            # clip to [lo, hi] (conditionals: the result of min(max()), without two calls), normalise
+            xs.append(2.0 * ((lo0 if a < lo0 else hi0 if a > hi0 else a) - lo0) / w0 - 1.0)
+            xs.append(2.0 * ((lo1 if b < lo1 else hi1 if b > hi1 else b) - lo1) / w1 - 1.0)
         return xs
 
     def prefetch(self, idx: tuple[int, ...], e: tuple[float, ...], edot: tuple[float, ...]) -> None:
@@ -400,7 +401,7 @@ class NetworkGain:
         k = lo + (y + 1.0) * 0.5 * span
         if not math.isfinite(k):
             return self.scale * k_max
-        return self.scale * min(max(k, k_min), k_max)
+        return self.scale * (k_min if k < k_min else k_max if k > k_max else k)
 
 
 @dataclass(frozen=True)
@@ -477,17 +478,18 @@ class OnlineRBFGain:
         phi = self.step.features(self.index, e, edot)
         w = self.w
         raw = p.eta + float(w.dot(phi))
-        k = min(raw, p.k_max)
+        k_max = p.k_max
+        k = k_max if raw > k_max else raw  # min(raw, k_max)
         # ŵ ← clip(ŵ + dt·Γ(φ|s| − σ(ŵ − ŵ₀)), 0, w_max), in place:
         #   ŵ·(1 − dt·Γσ) + dt·Γσ·ŵ₀ + dt·Γ|s|·φ
-        a = max(dt, 0.0) * p.gamma
+        a = (0.0 if dt < 0.0 else dt) * p.gamma  # max(dt, 0)·Γ
         if self._leak[0] != dt:
             self._leak = (dt, (a * p.sigma) * self.w0)
         w *= 1.0 - a * p.sigma
         w += self._leak[1]
         # Projection on the gain (anti-windup): while the estimate is at or above k_max the clip
         # discards any further growth, so only the leakage acts and ŵ cannot wind up.
-        if raw < p.k_max:
+        if raw < k_max:
             w += (a * abs(s)) * phi
         np.maximum(w, 0.0, out=w)  # projection onto the box
         np.minimum(w, p.w_max, out=w)

@@ -34,7 +34,10 @@ class PositionLaw:
     ) -> tuple[ChannelOutput, ChannelOutput]:
         """state_xy = (x, ẋ, y, ẏ); ref_xy = (x_d, ẋ_d, ẍ_d, y_d, ẏ_d, ÿ_d); u1 = U1 [N]."""
         x, xd, y, yd = state_xy
-        g_in = max(u1, self.u1_min) / self.mass  # guard of m/U1 (Eq. 4.31), docs/thesis.md
+        lo = self.u1_min
+        g_in = (
+            lo if lo > u1 else u1
+        ) / self.mass  # max(U1, u1_min): guard of m/U1 (Eq. 4.31), docs/thesis.md
         ox = self.x.update(t, dt, x - ref_xy[0], xd - ref_xy[1], ref_xy[2], 0.0, g_in)  # Eq. 4.28-4.32
         oy = self.y.update(t, dt, y - ref_xy[3], yd - ref_xy[4], ref_xy[5], 0.0, g_in)  # Eq. 4.34-4.38
         return ox, oy
