@@ -231,10 +231,11 @@ class _Plan:
 
     def features(self, xs: list[float]) -> np.ndarray:
         """RBF: φ of every channel of the group, concatenated (a buffer the next call overwrites)."""
+        v: list[float] = []
+        for x0, x1 in zip(xs[::2], xs[1::2], strict=True):
+            v += (x0, x1, x0 * x0 + x1 * x1, 1.0)
         x = self.x
-        for j in range(self.n):
-            x0, x1 = xs[2 * j], xs[2 * j + 1]
-            x[4 * j : 4 * j + 3] = (x0, x1, x0 * x0 + x1 * x1)
+        x[:] = v  # one assignment for the group
         self.rows.dot(x, out=self.phi)  # ndarray.dot: no __array_function__ dispatch
         return np.exp(self.phi, out=self.phi)
 
@@ -313,7 +314,9 @@ class StepNetworks:
             offs = plan.offsets
             for j, i in enumerate(idx):
                 self._phi[i] = (e[j], edot[j], phi[offs[j] : offs[j + 1]])
-            ys = (plan.wts.dot(phi) + plan.bias).tolist()
+            y = plan.wts.dot(phi, out=plan.y)
+            y += plan.bias
+            ys = y.tolist()
         else:
             ys = plan.outputs(xs)
         for i, a, b, y in zip(idx, e, edot, ys, strict=True):
@@ -458,13 +461,24 @@ class OnlineRBFGain:
             raise WeightsError(f"online RBF {channel}: w0 must be {len(rbf.centres)} finite weights")
         self.rbf = rbf
         self.norm = norm
-        self.params = params
         self.channel = channel
         self.w0 = np.clip(w0, 0.0, params.w_max)
         self.w = self.w0.copy()
         self.step = step if step is not None else StepNetworks([(rbf, norm)])
         self.index = index if step is not None else 0
-        self._leak: tuple[float, np.ndarray] = (math.nan, self.w0)  # (dt, dt·Γσ·ŵ₀) of the last dt
+        self.params = params  # (the setter also sets _p and _leak)
+
+    @property
+    def params(self) -> OnlineRBFParams:
+        """The adaptation parameters (assignable: the per-step constants follow)."""
+        return self._params
+
+    @params.setter
+    def params(self, params: OnlineRBFParams) -> None:
+        self._params = params
+        self._p = (params.eta, params.k_max, params.w_max)
+        # (dt, max(dt, 0)·Γ, 1 − that·σ, that·σ·ŵ₀) of the last dt
+        self._leak: tuple[float, float, float, np.ndarray] = (math.nan, 0.0, 1.0, self.w0)
 
     def reset(self) -> None:
         """Back to the offline weights ŵ₀."""
@@ -472,27 +486,31 @@ class OnlineRBFGain:
 
     def update(self, t: float, dt: float, e: float, edot: float, s: float, u_l: float) -> float:
         """One adaptation step, then k [channel units]; always finite, η ≤ k ≤ k_max."""
-        p = self.params
-        if not (math.isfinite(e) and math.isfinite(edot) and math.isfinite(s) and math.isfinite(dt)):
-            return p.k_max
+        eta, k_max, w_max = self._p
+        if not math.isfinite(e + edot + s + dt) and not (
+            math.isfinite(e) and math.isfinite(edot) and math.isfinite(s) and math.isfinite(dt)
+        ):  # (the sum alone could overflow with finite terms)
+            return k_max
         phi = self.step.features(self.index, e, edot)
         w = self.w
-        raw = p.eta + float(w.dot(phi))
-        k_max = p.k_max
+        raw = eta + float(w.dot(phi))
         k = k_max if raw > k_max else raw  # min(raw, k_max)
         # ŵ ← clip(ŵ + dt·Γ(φ|s| − σ(ŵ − ŵ₀)), 0, w_max), in place:
         #   ŵ·(1 − dt·Γσ) + dt·Γσ·ŵ₀ + dt·Γ|s|·φ
-        a = (0.0 if dt < 0.0 else dt) * p.gamma  # max(dt, 0)·Γ
-        if self._leak[0] != dt:
-            self._leak = (dt, (a * p.sigma) * self.w0)
-        w *= 1.0 - a * p.sigma
-        w += self._leak[1]
+        leak = self._leak
+        if leak[0] != dt:
+            p = self.params
+            a = (0.0 if dt < 0.0 else dt) * p.gamma  # max(dt, 0)·Γ
+            leak = self._leak = (dt, a, 1.0 - a * p.sigma, (a * p.sigma) * self.w0)
+        _, a, decay, drift = leak
+        w *= decay
+        w += drift
         # Projection on the gain (anti-windup): while the estimate is at or above k_max the clip
         # discards any further growth, so only the leakage acts and ŵ cannot wind up.
         if raw < k_max:
             w += (a * abs(s)) * phi
         np.maximum(w, 0.0, out=w)  # projection onto the box
-        np.minimum(w, p.w_max, out=w)
+        np.minimum(w, w_max, out=w)
         return k
 
 
