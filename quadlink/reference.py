@@ -36,6 +36,9 @@ class RefSample(NamedTuple):
     yaw_acc: float
 
 
+_new = tuple.__new__
+
+
 def prefilter_step(tau: float, wn: float) -> tuple[float, float, float]:
     """Critically damped 2nd-order response to a unit step at τ = 0: (y, ẏ, ÿ)."""
     if tau <= 0.0:
@@ -187,7 +190,7 @@ class Reference:
             y0, y1, y2 = part.yaw(t)
             y, yd, ydd = y + y0, yd + y1, ydd + y2
         pva = np.array((px, py, pz, vx, vy, vz, ax, ay, az))  # one array; pos, vel, acc are views of it
-        return RefSample(pva[0:3], pva[3:6], pva[6:9], y, yd, ydd)
+        return _new(RefSample, (pva[0:3], pva[3:6], pva[6:9], y, yd, ydd))  # RefSample(...), one frame less
 
 
 def _thesis(altitude=2.0, radius=2.0, period=25.0, climb_rate=0.05, start=20.0, yaw_step=1.0, duration=100.0):

@@ -20,7 +20,7 @@ from quadlink.model import NominalModel
 class AttitudeLaw:
     """Roll, pitch and yaw channels.  References: (angle, rate, acceleration) each."""
 
-    __slots__ = ("roll", "pitch", "yaw", "Ix", "Iy", "Iz", "Ir")
+    __slots__ = ("roll", "pitch", "yaw", "Ix", "Iy", "Iz", "Ir", "_inv")
 
     def __init__(
         self,
@@ -31,6 +31,7 @@ class AttitudeLaw:
     ) -> None:
         self.roll, self.pitch, self.yaw = roll, pitch, yaw
         self.Ix, self.Iy, self.Iz, self.Ir = model.Ix, model.Iy, model.Iz, model.Ir
+        self._inv = (1.0 / model.Ix, 1.0 / model.Iy, 1.0 / model.Iz)  # the input gains 1/I
 
     def reset(self) -> None:
         self.roll.reset()
@@ -50,15 +51,16 @@ class AttitudeLaw:
         """att = (φ, φ̇, θ, θ̇, ψ, ψ̇); returns the three channels with u = U2, U3, U4 [N·m]."""
         phi, phid, th, thd, psi, psid = att
         Ix, Iy, Iz, Ir = self.Ix, self.Iy, self.Iz, self.Ir
+        gx, gy, gz = self._inv
         f_phi = thd * psid * (Iy - Iz) / Ix - Ir / Ix * thd * omega_r  # Eq. 4.20
         f_th = phid * psid * (Iz - Ix) / Iy - Ir / Iy * phid * omega_r  # Eq. 4.21
         f_psi = phid * thd * (Ix - Iy) / Iz  # Eq. 4.22
         o_phi = self.roll.update(
-            t, dt, phi - phi_ref[0], phid - phi_ref[1], phi_ref[2], f_phi, 1.0 / Ix
+            t, dt, phi - phi_ref[0], phid - phi_ref[1], phi_ref[2], f_phi, gx
         )  # Eq. 4.54
         o_th = self.pitch.update(
-            t, dt, th - theta_ref[0], thd - theta_ref[1], theta_ref[2], f_th, 1.0 / Iy
+            t, dt, th - theta_ref[0], thd - theta_ref[1], theta_ref[2], f_th, gy
         )  # Eq. 4.62
         e6 = wrap_pi(psi - psi_ref[0])  # Eq. 4.64, wrapped
-        o_psi = self.yaw.update(t, dt, e6, psid - psi_ref[1], psi_ref[2], f_psi, 1.0 / Iz)  # Eq. 4.70
+        o_psi = self.yaw.update(t, dt, e6, psid - psi_ref[1], psi_ref[2], f_psi, gz)  # Eq. 4.70
         return o_phi, o_th, o_psi

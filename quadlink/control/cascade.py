@@ -118,7 +118,7 @@ class CascadeController:
     compute the same errors, bit for bit.
 
     Diagnostics of every step (``ControlOutput.diagnostics``): ``gains``, ``s``, ``e``, ``edot``,
-    ``u_l`` (6 each, channels x, y, z, φ, θ, ψ; views of one (6, 6) array), ``phi_d_raw``,
+    ``u_l`` (6 each, channels x, y, z, φ, θ, ψ; views of one array of 36), ``phi_d_raw``,
     ``theta_d_raw`` (Eq. 4.25/4.26 before the command filter) [rad].
     """
 
@@ -222,11 +222,12 @@ class CascadeController:
             sat = sat or u2 != o_phi.u or u3 != o_th.u or u4 != o_psi.u
         if not math.isfinite(u1 + u2 + u3 + u4 + ox.k + oy.k + oz.k + o_phi.k + o_th.k + o_psi.k):
             return self._held()  # never output NaN regardless
-        # one (6, 6) array, channels × (u, u_l, k, s, e, ė); the diagnostics are views of its columns
-        # (built from one flat tuple of 36 floats: numpy converts that ~2x faster than 6 named tuples)
-        d = np.array(ox + oy + oz + o_phi + o_th + o_psi).reshape(6, 6).T
+        # one array of the channels × (u, u_l, k, s, e, ė), 36 floats channel by channel (a flat
+        # tuple: numpy converts that ~2x faster than 6 named tuples); the diagnostics are strided
+        # views of it, i.e. the columns of its (6, 6) form
+        d = np.array(ox + oy + oz + o_phi + o_th + o_psi)
         diag: dict[str, float | np.ndarray] = {
-            "gains": d[2], "s": d[3], "e": d[4], "edot": d[5], "u_l": d[1],
+            "gains": d[2::6], "s": d[3::6], "e": d[4::6], "edot": d[5::6], "u_l": d[1::6],
             "phi_d_raw": phi_raw, "theta_d_raw": th_raw,
         }  # fmt: skip
         out = ControlOutput(
