@@ -82,15 +82,18 @@ def run(
     obs = port.observe()
     t0 = obs.t
     rec.meta.setdefault("t0", t0)
+    sample, update, append = reference.sample, controller.update, rec.append  # bound once, not per step
+    actuate, observe = port.actuate, port.observe
+    end = duration - 1e-9
     while True:
         tau = obs.t - t0
-        if tau >= duration - 1e-9:
+        if tau >= end:
             break
-        ref = reference.sample(tau)
-        out = controller.update(tau, obs.state, ref)
-        rec.append(tau, obs.state, ref, out, getattr(obs, "truth", None))
-        port.actuate(out)
+        ref = sample(tau)
+        out = update(tau, obs.state, ref)
+        append(tau, obs.state, ref, out, getattr(obs, "truth", None))
+        actuate(out)
         if on_step is not None and on_step(tau, obs, ref, out) is False:
             break
-        obs = port.observe()
+        obs = observe()
     return rec
