@@ -51,6 +51,8 @@ from quadlink.control.limits import DISCRETE_PRODUCT, separation_rate
 from quadlink.control.params import ControllerParams, ParamsError
 from quadlink.model import NominalModel
 
+_new = tuple.__new__
+
 
 def levant_gains(c: float, ratio: float = 2.0) -> tuple[float, float]:
     """(k1, k2) for a disturbance-rate bound |Δ̇| ≤ C: k2 = ratio·C (ratio > 1) and the smallest k1
@@ -86,7 +88,8 @@ class SuperTwistingChannel:
         """Step the channel (module docstring).  dt [s] since the previous call (0 on the first)."""
         if dt > 0.0:
             w = self.w - dt * self.k2 * self._sign
-            self.w = min(max(w, -self.w_max), self.w_max)
+            w_max = self.w_max  # > 0: clip to [−w_max, w_max] (conditionals, the result of min(max()))
+            self.w = -w_max if w < -w_max else w_max if w > w_max else w
         s = edot + self.beta * e  # Eq. 4.2
         a = abs(s)
         if a >= self.layer and a > 0.0:
@@ -100,7 +103,7 @@ class SuperTwistingChannel:
         self._sign = sign
         u_l = (ref_acc - self.beta * edot - f) / g  # equivalent control (Eq. 4.10 without μ)
         v = -self.k1 * rho + self.w
-        return ChannelOutput(u_l + v / g, u_l, abs(self.w), s, e, edot)
+        return _new(ChannelOutput, (u_l + v / g, u_l, abs(self.w), s, e, edot))  # ChannelOutput(...)
 
 
 def layer_width(k1: float, rate: float, cmd_filter_wn: float | None = None) -> float:
