@@ -30,14 +30,17 @@ def desired_attitude(tau_x: float, tau_y: float, psi: float, max_tilt: float) ->
     if not math.isfinite(a):
         return 0.0, 0.0, True
     clamped = abs(a) > lim
-    a = min(max(a, -lim), lim)
+    nlim = -lim
+    a = nlim if nlim > a else a  # min(max(a, −lim), lim) as conditionals: the same result, two calls less
+    a = lim if lim < a else a
     phi_d = math.asin(a)
     b = (cps * tau_x + sps * tau_y) / math.cos(phi_d)  # Eq. 4.26 argument; cos φ_d ≥ cos(max_tilt) > 0
     if not math.isfinite(b):
         return phi_d, 0.0, True
     if abs(b) > lim:
         clamped = True
-        b = min(max(b, -lim), lim)
+        b = nlim if nlim > b else b  # min(max(b, −lim), lim)
+        b = lim if lim < b else b
     return phi_d, math.asin(b), clamped
 
 
