@@ -205,6 +205,9 @@ class _Plan:
                 self.W.append(np.column_stack([block, bias]))
             self.bufs = [np.ones(w.shape[1]) for w in self.W]  # [x0, x1, x0', x1', ..., 1], [h, 1], ...
             self.outs = [b[:-1] for b in self.bufs[1:]]
+            # the hidden layers as (W, its output h, the next input buffer), the output layer apart
+            self.hidden = tuple(zip(self.W[:-1], self.outs, self.bufs[1:], strict=True))
+            self.last = self.W[-1]
         elif len(rbfs) == len(nets):
             self.kind = "rbf"
             rows, wts, offs = [], [], [0]
@@ -247,11 +250,12 @@ class _Plan:
             return y.tolist()
         x = self.bufs[0]
         x[:-1] = xs
-        for w, h, nxt in zip(self.W[:-1], self.outs, self.bufs[1:], strict=True):  # the hidden layers
+        tanh = np.tanh
+        for w, h, nxt in self.hidden:
             w.dot(x, out=h)  # ndarray.dot: no __array_function__ dispatch
-            np.tanh(h, out=h)
+            tanh(h, out=h)
             x = nxt
-        out: list[float] = self.W[-1].dot(x).tolist()
+        out: list[float] = self.last.dot(x).tolist()
         return out
 
 
