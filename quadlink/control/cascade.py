@@ -68,13 +68,20 @@ def _inside(sv: list[float], rv: list[float]) -> bool:
     )
 
 
+_ndarray = np.ndarray
+
+
 def usable_inputs(t: float, state: np.ndarray, ref: RefSample) -> tuple[list[float], list[float]] | None:
     """(state as 12 floats, reference as 12 floats x_d, y_d, z_d, ẋ_d, ..., z̈_d, ψ_d, ψ̇_d, ψ̈_d), or
     None when the time, state or reference is malformed, non-finite or outside the envelope (the
     controller then holds its last good command)."""
     try:
-        sv = state.tolist() if isinstance(state, np.ndarray) else [float(c) for c in state]
-        rv = [*_floats(ref.pos), *_floats(ref.vel), *_floats(ref.acc)]
+        sv = state.tolist() if type(state) is _ndarray else _floats(state)
+        pos, vel, acc = ref.pos, ref.vel, ref.acc
+        if type(pos) is _ndarray and type(vel) is _ndarray and type(acc) is _ndarray:  # RefSample's own
+            rv = pos.tolist() + vel.tolist() + acc.tolist()
+        else:
+            rv = [*_floats(pos), *_floats(vel), *_floats(acc)]
         rv += (float(ref.yaw), float(ref.yaw_rate), float(ref.yaw_acc))
     except (AttributeError, TypeError, ValueError):
         return None
@@ -111,7 +118,7 @@ class CascadeController:
     compute the same errors, bit for bit.
 
     Diagnostics of every step (``ControlOutput.diagnostics``): ``gains``, ``s``, ``e``, ``edot``,
-    ``u_l`` (6 each, channels x, y, z, φ, θ, ψ; views of one (6, 6) array), ``phi_d_raw``,
+    ``u_l`` (6 each, channels x, y, z, φ, θ, ψ; views of one array of 36), ``phi_d_raw``,
     ``theta_d_raw`` (Eq. 4.25/4.26 before the command filter) [rad].
     """
 
@@ -174,7 +181,11 @@ class CascadeController:
         if inputs is None:
             return self._held()
         sv, rv = inputs
-        dt = 0.0 if self._t_prev is None else min(max(t - self._t_prev, 0.0), MAX_DT)
+        if self._t_prev is None:
+            dt = 0.0
+        else:  # clip(t − t_prev, 0, MAX_DT); conditionals instead of min(max()): same result, NaN too
+            dt = t - self._t_prev
+            dt = 0.0 if dt < 0.0 else MAX_DT if dt > MAX_DT else dt
         x, xd, y, yd, z, zd, phi, phid, th, thd, psi, psid = sv
         clamp = self.input_clamp
         u1_max, u2_max, u3_max, u4_max = self.limits
@@ -185,7 +196,9 @@ class CascadeController:
 
         # 1. altitude (Eq. 4.46 / 4.100), current attitude
         oz = self.altitude.update(t, dt, z, zd, rv[2], rv[5], rv[8], phi, th)
-        u1 = min(max(oz.u, 0.0), u1_max) if clamp else oz.u
+        u1 = oz.u
+        if clamp:
+            u1 = 0.0 if u1 < 0.0 else u1_max if u1 > u1_max else u1
         sat = u1 != oz.u
         # 2. position loop (Eq. 4.29-4.38) with this step's U1
         ox, oy = self.position.update(t, dt, (x, xd, y, yd), (rv[0], rv[3], rv[6], rv[1], rv[4], rv[7]), u1)
@@ -203,17 +216,18 @@ class CascadeController:
         # 5. saturation to the vehicle's limits (input_clamp)
         u2, u3, u4 = o_phi.u, o_th.u, o_psi.u
         if clamp:
-            u2 = min(max(u2, -u2_max), u2_max)
-            u3 = min(max(u3, -u3_max), u3_max)
-            u4 = min(max(u4, -u4_max), u4_max)
+            u2 = -u2_max if u2 < -u2_max else u2_max if u2 > u2_max else u2
+            u3 = -u3_max if u3 < -u3_max else u3_max if u3 > u3_max else u3
+            u4 = -u4_max if u4 < -u4_max else u4_max if u4 > u4_max else u4
             sat = sat or u2 != o_phi.u or u3 != o_th.u or u4 != o_psi.u
         if not math.isfinite(u1 + u2 + u3 + u4 + ox.k + oy.k + oz.k + o_phi.k + o_th.k + o_psi.k):
             return self._held()  # never output NaN regardless
-        # one (6, 6) array, channels × (u, u_l, k, s, e, ė); the diagnostics are views of its columns
-        # (built from one flat tuple of 36 floats: numpy converts that ~2x faster than 6 named tuples)
-        d = np.array(ox + oy + oz + o_phi + o_th + o_psi).reshape(6, 6).T
+        # one array of the channels × (u, u_l, k, s, e, ė), 36 floats channel by channel (a flat
+        # tuple: numpy converts that ~2x faster than 6 named tuples); the diagnostics are strided
+        # views of it, i.e. the columns of its (6, 6) form
+        d = np.array(ox + oy + oz + o_phi + o_th + o_psi)
         diag: dict[str, float | np.ndarray] = {
-            "gains": d[2], "s": d[3], "e": d[4], "edot": d[5], "u_l": d[1],
+            "gains": d[2::6], "s": d[3::6], "e": d[4::6], "edot": d[5::6], "u_l": d[1::6],
             "phi_d_raw": phi_raw, "theta_d_raw": th_raw,
         }  # fmt: skip
         out = ControlOutput(

@@ -120,21 +120,6 @@ class Normalisation:
         k = np.where(np.isfinite(k), k, self.k_max)
         return np.clip(k, self.k_min, self.k_max)
 
-    def inputs_scalar(self, e: float, edot: float) -> tuple[float, float]:
-        """Finite (e, ė) → clipped, normalised (x0, x1) without numpy arrays (the per-step path)."""
-        lo0, lo1 = self._lo
-        hi0, hi1 = self._hi
-        x0 = min(max(e, lo0), hi0)
-        x1 = min(max(edot, lo1), hi1)
-        return 2.0 * (x0 - lo0) / (hi0 - lo0) - 1.0, 2.0 * (x1 - lo1) / (hi1 - lo1) - 1.0
-
-    def output_scalar(self, y: float) -> float:
-        """Normalised output → k clamped to [k_min, k_max]; non-finite → k_max."""
-        k = self.out_lo + (y + 1.0) * 0.5 * (self.out_hi - self.out_lo)
-        if not math.isfinite(k):
-            return self.k_max
-        return min(max(k, self.k_min), self.k_max)
-
     def targets(self, k: np.ndarray) -> np.ndarray:
         """k → normalised training target (inverse of :meth:`outputs` without the clamp)."""
         return 2.0 * (np.asarray(k, dtype=float) - self.out_lo) / (self.out_hi - self.out_lo) - 1.0
@@ -220,6 +205,9 @@ class _Plan:
                 self.W.append(np.column_stack([block, bias]))
             self.bufs = [np.ones(w.shape[1]) for w in self.W]  # [x0, x1, x0', x1', ..., 1], [h, 1], ...
             self.outs = [b[:-1] for b in self.bufs[1:]]
+            # the hidden layers as (W, its output h, the next input buffer), the output layer apart
+            self.hidden = tuple(zip(self.W[:-1], self.outs, self.bufs[1:], strict=True))
+            self.last = self.W[-1]
         elif len(rbfs) == len(nets):
             self.kind = "rbf"
             rows, wts, offs = [], [], [0]
@@ -246,10 +234,11 @@ class _Plan:
 
     def features(self, xs: list[float]) -> np.ndarray:
         """RBF: φ of every channel of the group, concatenated (a buffer the next call overwrites)."""
+        v: list[float] = []
+        for x0, x1 in zip(xs[::2], xs[1::2], strict=True):
+            v += (x0, x1, x0 * x0 + x1 * x1, 1.0)
         x = self.x
-        for j in range(self.n):
-            x0, x1 = xs[2 * j], xs[2 * j + 1]
-            x[4 * j : 4 * j + 3] = (x0, x1, x0 * x0 + x1 * x1)
+        x[:] = v  # one assignment for the group
         self.rows.dot(x, out=self.phi)  # ndarray.dot: no __array_function__ dispatch
         return np.exp(self.phi, out=self.phi)
 
@@ -261,11 +250,12 @@ class _Plan:
             return y.tolist()
         x = self.bufs[0]
         x[:-1] = xs
-        for w, h, nxt in zip(self.W[:-1], self.outs, self.bufs[1:], strict=True):  # the hidden layers
+        tanh = np.tanh
+        for w, h, nxt in self.hidden:
             w.dot(x, out=h)  # ndarray.dot: no __array_function__ dispatch
-            np.tanh(h, out=h)
+            tanh(h, out=h)
             x = nxt
-        out: list[float] = self.W[-1].dot(x).tolist()
+        out: list[float] = self.last.dot(x).tolist()
         return out
 
 
@@ -282,7 +272,9 @@ class StepNetworks:
         self.nets = [n for n, _ in nets]
         self.norms = [m for _, m in nets]
         self._plans: dict[tuple[int, ...], _Plan] = {}
-        self._cache: list[tuple[float, float, float] | None] = [None] * len(nets)  # (e, ė, y or -1)
+        # per channel (lo_e, lo_ė, hi_e, hi_ė, hi_e − lo_e, hi_ė − lo_ė) of the input normalisation
+        self._scal = [(*m._lo, *m._hi, m._hi[0] - m._lo[0], m._hi[1] - m._lo[1]) for m in self.norms]
+        self._cache: list[tuple[float, float, float] | None] = [None] * len(nets)  # (e, ė, y)
         self._phi: list[tuple[float, float, np.ndarray] | None] = [None] * len(nets)
 
     def _plan(self, idx: tuple[int, ...]) -> _Plan:
@@ -292,32 +284,47 @@ class StepNetworks:
         return plan
 
     def _inputs(self, idx: tuple[int, ...], e: tuple[float, ...], edot: tuple[float, ...]) -> list[float]:
+        """Finite (e, ė) of channels idx → clipped and normalised [x0, x1, x0', x1', ...] (``mapminmax``
+        to [-1, 1], :meth:`Normalisation.inputs` in scalar math: the per-step path)."""
         xs: list[float] = []
+        scal = self._scal
         for i, a, b in zip(idx, e, edot, strict=True):
-            xs.extend(self.norms[i].inputs_scalar(a, b))
+            lo0, lo1, hi0, hi1, w0, w1 = scal[i]
+            # clip to [lo, hi] (conditionals: the result of min(max()), without two calls), normalise
+            xs.append(2.0 * ((lo0 if a < lo0 else hi0 if a > hi0 else a) - lo0) / w0 - 1.0)
+            xs.append(2.0 * ((lo1 if b < lo1 else hi1 if b > hi1 else b) - lo1) / w1 - 1.0)
         return xs
 
     def prefetch(self, idx: tuple[int, ...], e: tuple[float, ...], edot: tuple[float, ...]) -> None:
         """Evaluate channels ``idx`` at (e, ė) now; their gains then find the result.  Channels with
         a non-finite input are left out (their gain handles it)."""
-        ok = [
-            j for j, (a, b) in enumerate(zip(e, edot, strict=True)) if math.isfinite(a) and math.isfinite(b)
-        ]
-        if len(ok) != len(idx):
-            idx, e, edot = tuple(idx[j] for j in ok), tuple(e[j] for j in ok), tuple(edot[j] for j in ok)
-        if not idx:
-            return
-        plan = self._plan(idx)
+        if not math.isfinite(sum(e) + sum(edot)):  # a non-finite input (or an overflowing sum): filter
+            ok = [
+                j
+                for j, (a, b) in enumerate(zip(e, edot, strict=True))
+                if math.isfinite(a) and math.isfinite(b)
+            ]
+            if len(ok) != len(idx):
+                idx, e, edot = tuple(idx[j] for j in ok), tuple(e[j] for j in ok), tuple(edot[j] for j in ok)
+            if not idx:
+                return
+        plan = self._plans.get(idx)
+        if plan is None:
+            plan = self._plan(idx)
         xs = self._inputs(idx, e, edot)
+        cache = self._cache
         if plan.kind == "rbf":
             phi = plan.features(xs)
+            offs = plan.offsets
             for j, i in enumerate(idx):
-                self._phi[i] = (e[j], edot[j], phi[plan.offsets[j] : plan.offsets[j + 1]])
-            ys = (plan.wts.dot(phi) + plan.bias).tolist()
+                self._phi[i] = (e[j], edot[j], phi[offs[j] : offs[j + 1]])
+            y = plan.wts.dot(phi, out=plan.y)
+            y += plan.bias
+            ys = y.tolist()
         else:
             ys = plan.outputs(xs)
         for i, a, b, y in zip(idx, e, edot, ys, strict=True):
-            self._cache[i] = (a, b, y)
+            cache[i] = (a, b, y)
 
     def output(self, i: int, e: float, edot: float) -> float:
         """Normalised network output of channel i at finite (e, ė) (the prefetched value if it was
@@ -367,6 +374,7 @@ class NetworkGain:
         self.scale = scale
         self.step = step if step is not None else StepNetworks([(net, norm)])
         self.index = index if step is not None else 0
+        self._out = (norm.out_lo, norm.out_hi - norm.out_lo, norm.k_min, norm.k_max)
 
     def reset(self) -> None:
         """Nothing to reset (the offline networks have no state)."""
@@ -388,9 +396,19 @@ class NetworkGain:
 
     def update(self, t: float, dt: float, e: float, edot: float, s: float, u_l: float) -> float:
         """k for this step [channel units of the control law]; always finite, in scale·[k_min, k_max]."""
-        if not (math.isfinite(e) and math.isfinite(edot)):
+        c = self.step._cache[self.index]
+        if c is not None and c[0] == e and c[1] == edot:  # prefetched (only finite inputs are)
+            y = c[2]
+        elif math.isfinite(e) and math.isfinite(edot):
+            y = self.step.output(self.index, e, edot)
+        else:
             return self.scale * self.norm.k_max
-        return self.scale * self.norm.output_scalar(self.step.output(self.index, e, edot))
+        # normalised output → k clamped to [k_min, k_max] (Normalisation.outputs, scalar); non-finite → k_max
+        lo, span, k_min, k_max = self._out
+        k = lo + (y + 1.0) * 0.5 * span
+        if not math.isfinite(k):
+            return self.scale * k_max
+        return self.scale * (k_min if k < k_min else k_max if k > k_max else k)
 
 
 @dataclass(frozen=True)
@@ -447,13 +465,24 @@ class OnlineRBFGain:
             raise WeightsError(f"online RBF {channel}: w0 must be {len(rbf.centres)} finite weights")
         self.rbf = rbf
         self.norm = norm
-        self.params = params
         self.channel = channel
         self.w0 = np.clip(w0, 0.0, params.w_max)
         self.w = self.w0.copy()
         self.step = step if step is not None else StepNetworks([(rbf, norm)])
         self.index = index if step is not None else 0
-        self._leak: tuple[float, np.ndarray] = (math.nan, self.w0)  # (dt, dt·Γσ·ŵ₀) of the last dt
+        self.params = params  # (the setter also sets _p and _leak)
+
+    @property
+    def params(self) -> OnlineRBFParams:
+        """The adaptation parameters (assignable: the per-step constants follow)."""
+        return self._params
+
+    @params.setter
+    def params(self, params: OnlineRBFParams) -> None:
+        self._params = params
+        self._p = (params.eta, params.k_max, params.w_max)
+        # (dt, max(dt, 0)·Γ, 1 − that·σ, that·σ·ŵ₀) of the last dt
+        self._leak: tuple[float, float, float, np.ndarray] = (math.nan, 0.0, 1.0, self.w0)
 
     def reset(self) -> None:
         """Back to the offline weights ŵ₀."""
@@ -461,26 +490,31 @@ class OnlineRBFGain:
 
     def update(self, t: float, dt: float, e: float, edot: float, s: float, u_l: float) -> float:
         """One adaptation step, then k [channel units]; always finite, η ≤ k ≤ k_max."""
-        p = self.params
-        if not (math.isfinite(e) and math.isfinite(edot) and math.isfinite(s) and math.isfinite(dt)):
-            return p.k_max
+        eta, k_max, w_max = self._p
+        if not math.isfinite(e + edot + s + dt) and not (
+            math.isfinite(e) and math.isfinite(edot) and math.isfinite(s) and math.isfinite(dt)
+        ):  # (the sum alone could overflow with finite terms)
+            return k_max
         phi = self.step.features(self.index, e, edot)
         w = self.w
-        raw = p.eta + float(w.dot(phi))
-        k = min(raw, p.k_max)
+        raw = eta + float(w.dot(phi))
+        k = k_max if raw > k_max else raw  # min(raw, k_max)
         # ŵ ← clip(ŵ + dt·Γ(φ|s| − σ(ŵ − ŵ₀)), 0, w_max), in place:
         #   ŵ·(1 − dt·Γσ) + dt·Γσ·ŵ₀ + dt·Γ|s|·φ
-        a = max(dt, 0.0) * p.gamma
-        if self._leak[0] != dt:
-            self._leak = (dt, (a * p.sigma) * self.w0)
-        w *= 1.0 - a * p.sigma
-        w += self._leak[1]
+        leak = self._leak
+        if leak[0] != dt:
+            p = self.params
+            a = (0.0 if dt < 0.0 else dt) * p.gamma  # max(dt, 0)·Γ
+            leak = self._leak = (dt, a, 1.0 - a * p.sigma, (a * p.sigma) * self.w0)
+        _, a, decay, drift = leak
+        w *= decay
+        w += drift
         # Projection on the gain (anti-windup): while the estimate is at or above k_max the clip
         # discards any further growth, so only the leakage acts and ŵ cannot wind up.
-        if raw < p.k_max:
+        if raw < k_max:
             w += (a * abs(s)) * phi
         np.maximum(w, 0.0, out=w)  # projection onto the box
-        np.minimum(w, p.w_max, out=w)
+        np.minimum(w, w_max, out=w)
         return k
 
 
