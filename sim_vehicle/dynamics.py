@@ -107,6 +107,16 @@ OUT_LEN = 30
 G_COUNT, G_T, G_VZ, G_VH, G_TILT, G_MAX_TILT, G_HARD, G_AIR_COS, G_BROKEN = range(9)
 G_LEN = 9
 
+#: One vehicle's kernel arrays in one buffer (:attr:`Vehicle._buf`, passed to :func:`advance` as a
+#: single argument: each array argument costs a numba call ~0.3 µs): state + rotor speeds (16),
+#: output (OUT_LEN), ground-contact state (G_LEN), parameters (P_LEN), commanded rotor speeds (4),
+#: the mixer's U (4), Ω_max² [rad²/s²], ideal actuators (1/0).
+B_Y, B_OUT, B_GND, B_PRM = 0, 16, 16 + OUT_LEN, 16 + OUT_LEN + G_LEN
+B_W_CMD = B_PRM + P_LEN
+B_U_MIX = B_W_CMD + 4
+B_W2_MAX, B_IDEAL = B_U_MIX + 4, B_U_MIX + 5
+B_LEN = B_U_MIX + 6
+
 
 # ---- lumped disturbance Δ (Eq. 4.17-4.22; profile of sim_vehicle.disturbance) -------------------
 # Δ_i(t) = β_i (1 − e^{−t/τ_b}) + Σ_k a_ik sin(ω_ik t + ϕ_ik).  The RK4 stage times of a call
@@ -409,6 +419,24 @@ def integrate(y, n, step0, prm, A, u_mix, w_cmd, lump, xw, turb, noise, gusts, g
     _report(y, u, delta, xw, k, held, prm, out)
 
 
+@njit(cache=True)
+def advance(u, new_u, n, step0, buf, mix, lump, xw, turb, noise, gusts):
+    """One :meth:`Vehicle.step`: with ``new_u``, allocate the command ``u`` (4,) [N, N·m] to rotor
+    speeds (:func:`sim_vehicle.mixer.allocate`), then :func:`integrate` ``n`` steps from step
+    ``step0``; returns the allocation status (1 reduced, 0 fits, −1 non-finite ``u``: nothing is
+    done).  buf (B_LEN,) the vehicle's arrays (layout B_*); mix (2, 4, 4) the allocation A and its
+    inverse; the other arguments as for :func:`integrate`."""
+    y, out, gnd = buf[B_Y : B_Y + 16], buf[B_OUT : B_OUT + OUT_LEN], buf[B_GND : B_GND + G_LEN]
+    prm, w_cmd, u_mix = buf[B_PRM : B_PRM + P_LEN], buf[B_W_CMD : B_W_CMD + 4], buf[B_U_MIX : B_U_MIX + 4]
+    status = 0
+    if new_u:
+        status = allocate(u, mix[0], mix[1], buf[B_W2_MAX], buf[B_IDEAL] > 0.0, w_cmd, u_mix)
+        if status < 0:
+            return status
+    integrate(y, n, step0, prm, mix[0], u_mix, w_cmd, lump, xw, turb, noise, gusts, gnd, out)
+    return status
+
+
 def kernel_params(p: VehicleParams, config: SimConfig, wind: WindModel) -> np.ndarray:
     """The kernel's parameter vector (P_LEN,), entries named P_* (see their comment)."""
     ix, iy, iz = p.true_inertia
@@ -479,7 +507,7 @@ class Vehicle:
     """
 
     #: The integrator (compiled); :class:`PythonVehicle` swaps in the interpreted same code.
-    _kernel = staticmethod(integrate)
+    _kernel = staticmethod(advance)
 
     def __init__(self, params: VehicleParams, config: SimConfig) -> None:
         if not isinstance(params, VehicleParams) or not isinstance(config, SimConfig):
@@ -487,17 +515,20 @@ class Vehicle:
         self.params = params
         self.config = config
         self.mixer = Mixer.from_params(params)
-        # what step() passes on each call, looked up once
+        # what step() passes on each call, set up once: the kernel's arrays (views of one buffer)
         mx = self.mixer
-        self._A, self._A_inv, self._w2_max = mx.allocation, mx.allocation_inv, mx.w2_max
-        self._ideal = params.ideal_actuators
+        self._mix = np.stack([mx.allocation, mx.allocation_inv])
         self._dt = config.dt
-        self._y = np.zeros(16)  # state (12) + rotor speeds (4), the kernel's layout
-        self._out = np.zeros(OUT_LEN)
+        self._buf = b = np.zeros(B_LEN)
+        b[B_W2_MAX] = mx.w2_max
+        b[B_IDEAL] = 1.0 if params.ideal_actuators else 0.0
+        self._y = b[B_Y : B_Y + 16]  # state (12) + rotor speeds (4), the kernel's layout
+        self._out = b[B_OUT : B_OUT + OUT_LEN]
         self._state, self._rotors, self._applied = self._y[:12], self._y[12:], self._out[OUT_U : OUT_U + 4]
-        self._gnd = np.zeros(G_LEN)
-        self._w_cmd = np.zeros(4)
-        self._u_mix = np.zeros(4)
+        self._gnd = b[B_GND : B_GND + G_LEN]
+        self._prm = b[B_PRM : B_PRM + P_LEN]
+        self._w_cmd = b[B_W_CMD : B_W_CMD + 4]
+        self._u_mix = b[B_U_MIX : B_U_MIX + 4]
         self._contact: Contact | None = None
         self.reset()
 
@@ -506,7 +537,7 @@ class Vehicle:
         lump_seq, wind_seq = np.random.SeedSequence(self.config.seed).spawn(2)
         self._lump = lumped_coefficients(self.config, np.random.default_rng(lump_seq))
         self.wind = WindModel(self.config, np.random.default_rng(wind_seq))
-        self._prm = kernel_params(self.params, self.config, self.wind)
+        self._prm[:] = kernel_params(self.params, self.config, self.wind)
         self._step_count = 0
         self._y[:] = 0.0
         self._w_cmd[:] = 0.0
@@ -614,13 +645,14 @@ class Vehicle:
             raise ValueError("u must be 4 finite numbers U1..U4")
         if not 0.0 <= duration < math.inf:
             raise ValueError(f"duration must be a finite number >= 0, got {duration!r}")
-        status = allocate(u, self._A, self._A_inv, self._w2_max, self._ideal, self._w_cmd, self._u_mix)
+        status = self._run(int(round(duration / self._dt)), u)
         if status < 0:  # non-finite: nothing was written
             raise ValueError("u must be 4 finite numbers U1..U4")
         self.saturated = status > 0
-        self._run(int(round(duration / self._dt)))
 
-    def _run(self, n: int) -> None:
+    def _run(self, n: int, u: np.ndarray | None = None) -> int:
+        """``n`` physics steps, after allocating the command ``u`` if given (keeping the current
+        rotor commands if None); returns the allocation status (−1: nothing was done)."""
         k0 = self._step_count
         wind = self.wind
         if wind.active:
@@ -634,13 +666,16 @@ class Vehicle:
             noise = wind.noise(updates)
         else:
             turb, gusts, noise = _NO_TURB, _NO_EVENTS, _NO_EVENTS
-        self._kernel(
-            self._y, n, k0, self._prm, self._A, self._u_mix, self._w_cmd, self._lump,
-            wind.kernel_state, turb, noise, gusts, self._gnd, self._out,
+        status = self._kernel(
+            _NO_U if u is None else u, u is not None, n, k0, self._buf, self._mix, self._lump,
+            wind.kernel_state, turb, noise, gusts,
         )  # fmt: skip
+        if status < 0:
+            return status
         self._step_count = k0 + n
         if wind.active:
             wind.forget_before(t_end)
+        return status
 
 
 def _interpreted(*kernels) -> dict[str, types.FunctionType]:
@@ -656,7 +691,7 @@ def _interpreted(*kernels) -> dict[str, types.FunctionType]:
 _PLAIN = _interpreted(
     lumped_start, lumped_half_step, lumped_value, _lumped_advance, _second_order_step, wind_update,
     rotor_thrust_torques, derivative, ground_settle, _acos, ground_touchdown, _stage, _accumulate,
-    _freeze_rigid_body, _report, integrate,
+    _freeze_rigid_body, _report, integrate, advance,
 )  # fmt: skip
 
 
@@ -669,3 +704,4 @@ class PythonVehicle(Vehicle):
 
 _NO_TURB = np.zeros(TURB_COEF_LEN)
 _NO_EVENTS = np.zeros((0, 5))
+_NO_U = np.zeros(4)
