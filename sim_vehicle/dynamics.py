@@ -584,7 +584,7 @@ class Vehicle:
         """True while the ground holds the vehicle (z = 0 and net vertical acceleration ≤ 0).
 
         Also true for a vehicle resting where a hard touchdown left it (see :attr:`contact`)."""
-        return bool(self._out[OUT_HELD] > 0.5)
+        return self._out.item(OUT_HELD) > 0.5  # (item: a Python float, cheaper than numpy's)
 
     @property
     def touchdowns(self) -> int:
@@ -595,7 +595,7 @@ class Vehicle:
     def contact(self) -> Contact | None:
         """The last touchdown (:class:`Contact`), None before the first one since the reset."""
         g = self._gnd
-        n = int(g[G_COUNT])
+        n = int(g.item(G_COUNT))
         if n == 0:
             return None
         if self._contact is None or self._contact.count != n:
@@ -615,7 +615,7 @@ class Vehicle:
     def airborne_max_tilt(self) -> float:
         """Largest tilt [rad] since the vehicle last rested on the ground, checked at every physics
         step (a flip inside one step() call is seen); the resting tilt while on the ground."""
-        return math.acos(min(max(self._gnd[G_AIR_COS], -1.0), 1.0))
+        return math.acos(min(max(self._gnd.item(G_AIR_COS), -1.0), 1.0))
 
     def disturbance_now(self) -> np.ndarray:
         """Current total external acceleration beyond Eq. 3.39, (6,): lumped Δ plus wind drag.
@@ -699,7 +699,7 @@ class PythonVehicle(Vehicle):
     """The same vehicle integrated by the Python interpreter (the kernel's source, uncompiled; the
     mixer's allocation stays compiled).  Only for the benchmark baseline and a consistency test."""
 
-    _kernel = staticmethod(_PLAIN["integrate"])
+    _kernel = staticmethod(_PLAIN["advance"])
 
 
 _NO_TURB = np.zeros(TURB_COEF_LEN)
