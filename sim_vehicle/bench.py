@@ -170,7 +170,7 @@ def bench_step_call(seconds: float = 4.0) -> dict:
         allocate(u, mx.allocation, mx.allocation_inv, mx.w2_max, True, w_cmd, u_mix)
         k0 = v._step_count
         t0 = time.perf_counter()
-        integrate(y, n, k0, v._prm, mx.allocation, u_mix, w_cmd, v._lump, xw, no_turb, no_events,
+        integrate(y, n, k0, v._prm, mx.allocation, u_mix, w_cmd, v._lump, v._trig, xw, no_turb, no_events,
                   no_events, gnd, out)  # fmt: skip
         t1 = time.perf_counter()
         v.step(u, CONTROL_PERIOD)

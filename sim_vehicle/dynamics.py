@@ -121,20 +121,36 @@ B_LEN = B_U_MIX + 6
 # ---- lumped disturbance Δ (Eq. 4.17-4.22; profile of sim_vehicle.disturbance) -------------------
 # Δ_i(t) = β_i (1 − e^{−t/τ_b}) + Σ_k a_ik sin(ω_ik t + ϕ_ik).  The RK4 stage times of a call
 # advance by dt/2, so sin(ω t + ϕ) and e^{−t/τ_b} are computed once at the call start and then
-# advanced by exact rotations e^{iω dt/2} and factors e^{−dt/2τ_b}.
+# advanced by exact rotations e^{iω dt/2} (computed once per profile: :func:`lumped_trig`) and
+# factors e^{−dt/2τ_b}.
 
 
 @njit(cache=True, inline="always")
-def lumped_start(lump, t0, dt, ph_s, ph_c, rot_s, rot_c):
-    """sin, cos of every sinusoid's argument at t0 [s], and of its half-step advance ω·dt/2."""
+def lumped_start(lump, t0, ph_s, ph_c):
+    """sin, cos of every sinusoid's argument at t0 [s]."""
     for c in range(6):
         for k in range(ph_s.shape[1]):
             col = LUMPED_STRIDE * k
             arg = lump[c, LUMPED_OMEGA + col] * t0 + lump[c, LUMPED_PHASE + col]
             ph_s[c, k] = math.sin(arg)
             ph_c[c, k] = math.cos(arg)
-            rot_s[c, k] = math.sin(0.5 * dt * lump[c, LUMPED_OMEGA + col])
-            rot_c[c, k] = math.cos(0.5 * dt * lump[c, LUMPED_OMEGA + col])
+
+
+@njit(cache=True)
+def lumped_rotations(lump, dt, rot_s, rot_c):
+    """sin, cos of every sinusoid's half-step advance ω·dt/2."""
+    for c in range(6):
+        for k in range(rot_s.shape[1]):
+            rot_s[c, k] = math.sin(0.5 * dt * lump[c, LUMPED_OMEGA + LUMPED_STRIDE * k])
+            rot_c[c, k] = math.cos(0.5 * dt * lump[c, LUMPED_OMEGA + LUMPED_STRIDE * k])
+
+
+def lumped_trig(lump: np.ndarray, dt: float) -> np.ndarray:
+    """The lumped sinusoids' trigonometry for :func:`integrate`, (4, 6, k): [0], [1] sin, cos of
+    the arguments (the kernel's scratch), [2], [3] sin, cos of the half-step advance ω·dt/2."""
+    trig = np.zeros((4, 6, (lump.shape[1] - 1) // LUMPED_STRIDE))
+    lumped_rotations(lump, dt, trig[2], trig[3])
+    return trig
 
 
 @njit(cache=True, inline="always")
@@ -354,12 +370,13 @@ def _report(y, u, delta, xw, k, held, prm, out):
 
 
 @njit(cache=True)
-def integrate(y, n, step0, prm, A, u_mix, w_cmd, lump, xw, turb, noise, gusts, gnd, out):
+def integrate(y, n, step0, prm, A, u_mix, w_cmd, lump, trig, xw, turb, noise, gusts, gnd, out):
     """Integrate ``n`` classic RK4 steps in place; diagnostics at the end time into ``out``.
 
     y (16,) state + rotor speeds; step0 global index of the first step (t = (step0 + i)·dt);
     prm (P_LEN,) :func:`kernel_params`; A (4, 4) allocation; u_mix (4,) the mixer's U;
-    w_cmd (4,) commanded rotor speeds; lump (6, LUMPED_COLS) lumped profile; xw wind state and
+    w_cmd (4,) commanded rotor speeds; lump (6, LUMPED_COLS) lumped profile; trig its
+    :func:`lumped_trig` for dt (scratch rows written); xw wind state and
     turb (TURB_COEF_LEN,) turbulence coefficients (sim_vehicle.disturbance layouts); noise (k, 5)
     unit white noise, one row per turbulence update in this call; gusts (k, 5) gust events;
     gnd (G_LEN,) ground-contact state; out (OUT_LEN,).  Everything but the inputs is updated.
@@ -377,10 +394,8 @@ def integrate(y, n, step0, prm, A, u_mix, w_cmd, lump, xw, turb, noise, gusts, g
     k = np.empty(16)  # derivative at the latest stage
     acc = np.empty(16)  # k1 + 2 k2 + 2 k3
     delta = np.empty(6)
-    nsin = (lump.shape[1] - 1) // LUMPED_STRIDE
-    ph_s, ph_c = np.empty((6, nsin)), np.empty((6, nsin))
-    rot_s, rot_c = np.empty((6, nsin)), np.empty((6, nsin))
-    lumped_start(lump, step0 * dt, dt, ph_s, ph_c, rot_s, rot_c)
+    ph_s, ph_c, rot_s, rot_c = trig[0], trig[1], trig[2], trig[3]
+    lumped_start(lump, step0 * dt, ph_s, ph_c)
     onset = math.exp(-step0 * dt / prm[P_BIAS_TAU])
     onset_half_step = math.exp(-0.5 * dt / prm[P_BIAS_TAU])
     lumped_value(lump, onset, ph_s, delta)
@@ -420,7 +435,7 @@ def integrate(y, n, step0, prm, A, u_mix, w_cmd, lump, xw, turb, noise, gusts, g
 
 
 @njit(cache=True)
-def advance(u, new_u, n, step0, buf, mix, lump, xw, turb, noise, gusts):
+def advance(u, new_u, n, step0, buf, mix, lump, trig, xw, turb, noise, gusts):
     """One :meth:`Vehicle.step`: with ``new_u``, allocate the command ``u`` (4,) [N, N·m] to rotor
     speeds (:func:`sim_vehicle.mixer.allocate`), then :func:`integrate` ``n`` steps from step
     ``step0``; returns the allocation status (1 reduced, 0 fits, −1 non-finite ``u``: nothing is
@@ -433,7 +448,7 @@ def advance(u, new_u, n, step0, buf, mix, lump, xw, turb, noise, gusts):
         status = allocate(u, mix[0], mix[1], buf[B_W2_MAX], buf[B_IDEAL] > 0.0, w_cmd, u_mix)
         if status < 0:
             return status
-    integrate(y, n, step0, prm, mix[0], u_mix, w_cmd, lump, xw, turb, noise, gusts, gnd, out)
+    integrate(y, n, step0, prm, mix[0], u_mix, w_cmd, lump, trig, xw, turb, noise, gusts, gnd, out)
     return status
 
 
@@ -536,6 +551,7 @@ class Vehicle:
         """Back to t = 0, at rest on the ground at the origin, rotors stopped; re-seed disturbances."""
         lump_seq, wind_seq = np.random.SeedSequence(self.config.seed).spawn(2)
         self._lump = lumped_coefficients(self.config, np.random.default_rng(lump_seq))
+        self._trig = lumped_trig(self._lump, self._dt)
         self.wind = WindModel(self.config, np.random.default_rng(wind_seq))
         self._prm[:] = kernel_params(self.params, self.config, self.wind)
         self._step_count = 0
@@ -668,7 +684,7 @@ class Vehicle:
             turb, gusts, noise = _NO_TURB, _NO_EVENTS, _NO_EVENTS
         status = self._kernel(
             _NO_U if u is None else u, u is not None, n, k0, self._buf, self._mix, self._lump,
-            wind.kernel_state, turb, noise, gusts,
+            self._trig, wind.kernel_state, turb, noise, gusts,
         )  # fmt: skip
         if status < 0:
             return status

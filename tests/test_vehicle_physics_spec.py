@@ -96,8 +96,8 @@ def kernel_delta(coef: np.ndarray | None, t: float, dt: float) -> np.ndarray:
     """Δ(t) by the kernel's own routines."""
     coef = np.zeros((6, 10)) if coef is None else coef
     nsin = len(LUMPED_WEIGHTS)
-    ph_s, ph_c, rot_s, rot_c = (np.empty((6, nsin)) for _ in range(4))
-    kern.lumped_start(coef, t, dt, ph_s, ph_c, rot_s, rot_c)
+    ph_s, ph_c = np.empty((6, nsin)), np.empty((6, nsin))
+    kern.lumped_start(coef, t, ph_s, ph_c)
     delta = np.empty(6)
     kern.lumped_value(coef, math.exp(-t / LUMPED_BIAS_TAU), ph_s, delta)
     return delta
@@ -205,7 +205,8 @@ def test_one_kernel_step_is_one_specification_step(data, p, x, wind):
     )
 
     y, out = x.copy(), np.zeros(kern.OUT_LEN)
-    kern.integrate(y, 1, step0, prm, A, u_mix, w_cmd, coef if coef is not None else np.zeros((6, 10)),
+    lump = coef if coef is not None else np.zeros((6, 10))
+    kern.integrate(y, 1, step0, prm, A, u_mix, w_cmd, lump, kern.lumped_trig(lump, dt),
                    xw, turb, noise, gusts, gnd, out)  # fmt: skip
 
     assert_close(y, x_end, "state after one step")
