@@ -66,6 +66,10 @@ class Mode(IntEnum):
     LAND = 3
 
 
+# the members as module constants for the per-tick code (a ``Mode.X`` lookup costs ~0.4 µs)
+_STANDBY, _OFFBOARD, _FAILSAFE_HOVER, _LAND = Mode.STANDBY, Mode.OFFBOARD, Mode.FAILSAFE_HOVER, Mode.LAND
+
+
 @dataclass(frozen=True, slots=True)
 class Event:
     """Something to announce in STATUSTEXT: MAV_SEVERITY (0 emergency .. 7 debug) and text."""
@@ -418,7 +422,7 @@ class Autopilot:
             self._took_off = True
             self._landed_since = None
         # offboard loss (offboard clock)
-        if mode == Mode.OFFBOARD and clock - self.setpoint_clock > s.loss_timeout:
+        if mode == _OFFBOARD and clock - self.setpoint_clock > s.loss_timeout:
             loss = self.behaviour.offboard_loss
             if loss == "level_hold":
                 if not self._timed_out:
@@ -438,20 +442,21 @@ class Autopilot:
             else:
                 self._enter(Mode.STANDBY, t, state, failsafe=True)
                 events.append(Event(SEV_CRITICAL, "Failsafe: offboard setpoints lost, holding"))
-        elif mode == Mode.FAILSAFE_HOVER and t - self.mode_since >= s.hover_time:
+        elif mode == _FAILSAFE_HOVER and t - self.mode_since >= s.hover_time:
             self._enter(Mode.LAND, t, state, failsafe=True)
             events.append(Event(SEV_CRITICAL, "Failsafe: landing"))
         # auto-disarm: landed (after a flight, or in LAND) for the delay; or no take-off at all
-        in_land = self.mode == Mode.LAND
-        delay = s.land_disarm if in_land else s.disarm_land
-        if landed and delay is not None and (self._took_off or in_land):
-            since = self._landed_since if self._landed_since is not None else t
-            if in_land:
-                since = max(since, self.mode_since)
-            if t - since >= delay:
-                self.disarm()
-                events.append(Event(SEV_INFO, "Landed: disarmed"))
-                return
+        if landed:
+            in_land = self.mode == _LAND
+            delay = s.land_disarm if in_land else s.disarm_land
+            if delay is not None and (self._took_off or in_land):
+                since = self._landed_since if self._landed_since is not None else t
+                if in_land:
+                    since = max(since, self.mode_since)
+                if t - since >= delay:
+                    self.disarm()
+                    events.append(Event(SEV_INFO, "Landed: disarmed"))
+                    return
         if (
             not self._took_off
             and s.disarm_preflight is not None
@@ -465,16 +470,16 @@ class Autopilot:
         if not self.armed:
             u[:] = 0.0
             return
-        af = self.airframe
         mode = self.mode
         sp = self.setpoint
         fresh = clock - self.setpoint_clock <= s.stale_time
-        if mode == Mode.OFFBOARD and fresh and isinstance(sp, ActuatorSetpoint) and not self._timed_out:
+        if mode == _OFFBOARD and fresh and isinstance(sp, ActuatorSetpoint) and not self._timed_out:
             u[:] = sp.u  # the common case first: a fresh direct command
             return
+        af = self.airframe
         if isinstance(state, np.ndarray):
             state = state.tolist()  # scalar math on Python floats (numpy scalars are much slower)
-        if mode == Mode.OFFBOARD:
+        if mode == _OFFBOARD:
             sp = self.setpoint
             if isinstance(sp, ActuatorSetpoint) and not self._timed_out:
                 if not self.stale:
@@ -503,10 +508,10 @@ class Autopilot:
             )
             self._saturate(climb_thrust(state, 0.0, af.mass, af.g, s.hold.kd_z), tau, s)
             return
-        if mode == Mode.STANDBY and landed:
+        if mode == _STANDBY and landed:
             u[:] = 0.0
             return
-        vz_d = -s.land_speed if mode == Mode.LAND else None
+        vz_d = -s.land_speed if mode == _LAND else None
         u1, phi_d, theta_d = hold_command(state, self.hold_pos, vz_d, af.mass, af.g, s.hold)
         tau = attitude_torques(
             state,
@@ -546,7 +551,7 @@ class Autopilot:
         stale.  (Disarmed in the air it falls: ticked, so that telemetry follows the fall.)"""
         if not self.armed:
             return math.inf if landed else 0.0
-        if self.mode == Mode.OFFBOARD and isinstance(self.setpoint, ActuatorSetpoint) and not self.stale:
+        if self.mode == _OFFBOARD and isinstance(self.setpoint, ActuatorSetpoint) and not self.stale:
             return max(0.0, self.setpoint_clock + self.settings.stale_time - clock)
         return 0.0
 
@@ -640,6 +645,8 @@ def fly_ticks(
         steps -= n
         if steps > 0 and on_tick is not None:
             on_tick(events)
-    events = events + autopilot.check(vehicle.state, vehicle.contact, vehicle.airborne_max_tilt)
+    late = autopilot.check(vehicle.state, vehicle.contact, vehicle.airborne_max_tilt)
+    if late:
+        events = events + late
     if on_tick is not None:
         on_tick(events)

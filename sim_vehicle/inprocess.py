@@ -25,8 +25,7 @@ here imports ``quadlink`` (``sim_vehicle`` never does): the observation is a str
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -46,8 +45,7 @@ from sim_vehicle.personality import PERSONALITIES
 RATES_IGNORED = MASK_ROLL_RATE_IGNORE | MASK_PITCH_RATE_IGNORE | MASK_YAW_RATE_IGNORE
 
 
-@dataclass(frozen=True)
-class PortObservation:
+class PortObservation(NamedTuple):
     """t [s] vehicle time; state (12,) measured model state (Eq. 3.38); truth (12,) true state."""
 
     t: float
@@ -146,6 +144,8 @@ class InProcessPort:
         self.max_thrust = float(max_thrust) if max_thrust is not None else self._scales[0]
         if not (math.isfinite(self.max_thrust) and self.max_thrust > 0):
             raise ValueError(f"max_thrust must be > 0 N, got {max_thrust!r}")
+        #: the one actuator setpoint this port gives (its ``u`` refilled by each ``actuate()``)
+        self._actuator_sp = ActuatorSetpoint(np.zeros(4))
         self.events: list[Event] = []
         self.log_disturbance = log_disturbance
         self.disturbance: list[np.ndarray] = []
@@ -188,7 +188,8 @@ class InProcessPort:
             if self.wire:
                 sp = decode_actuator_target(actuator_controls(u, self._scales), 0, self._scales)
             else:
-                sp = ActuatorSetpoint(np.array(u, dtype=float))
+                sp = self._actuator_sp
+                sp.u[:] = u
         else:
             a = out.attitude
             if a is None:
