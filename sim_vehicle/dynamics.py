@@ -107,24 +107,56 @@ OUT_LEN = 30
 G_COUNT, G_T, G_VZ, G_VH, G_TILT, G_MAX_TILT, G_HARD, G_AIR_COS, G_BROKEN = range(9)
 G_LEN = 9
 
+#: :func:`integrate`'s scratch: the stage point (16), the latest stage derivative k (16), the RK4
+#: sum k1 + 2 k2 + 2 k3 (16), Δ (6), the U acting (4).
+S_YS, S_K, S_ACC, S_DELTA, S_U = 0, 16, 32, 48, 54
+SCRATCH_LEN = 58
+
+#: One vehicle's kernel arrays in one buffer (:attr:`Vehicle._buf`, passed to :func:`advance` as a
+#: single argument: each array argument costs a numba call ~0.3 µs): state + rotor speeds (16),
+#: output (OUT_LEN), ground-contact state (G_LEN), parameters (P_LEN), commanded rotor speeds (4),
+#: the mixer's U (4), Ω_max² [rad²/s²], ideal actuators (1/0), :func:`integrate`'s scratch.
+B_Y, B_OUT, B_GND, B_PRM = 0, 16, 16 + OUT_LEN, 16 + OUT_LEN + G_LEN
+B_W_CMD = B_PRM + P_LEN
+B_U_MIX = B_W_CMD + 4
+B_W2_MAX, B_IDEAL = B_U_MIX + 4, B_U_MIX + 5
+B_SCRATCH = B_U_MIX + 6
+B_LEN = B_SCRATCH + SCRATCH_LEN
+
 
 # ---- lumped disturbance Δ (Eq. 4.17-4.22; profile of sim_vehicle.disturbance) -------------------
 # Δ_i(t) = β_i (1 − e^{−t/τ_b}) + Σ_k a_ik sin(ω_ik t + ϕ_ik).  The RK4 stage times of a call
 # advance by dt/2, so sin(ω t + ϕ) and e^{−t/τ_b} are computed once at the call start and then
-# advanced by exact rotations e^{iω dt/2} and factors e^{−dt/2τ_b}.
+# advanced by exact rotations e^{iω dt/2} (computed once per profile: :func:`lumped_trig`) and
+# factors e^{−dt/2τ_b}.
 
 
 @njit(cache=True, inline="always")
-def lumped_start(lump, t0, dt, ph_s, ph_c, rot_s, rot_c):
-    """sin, cos of every sinusoid's argument at t0 [s], and of its half-step advance ω·dt/2."""
+def lumped_start(lump, t0, ph_s, ph_c):
+    """sin, cos of every sinusoid's argument at t0 [s]."""
     for c in range(6):
         for k in range(ph_s.shape[1]):
             col = LUMPED_STRIDE * k
             arg = lump[c, LUMPED_OMEGA + col] * t0 + lump[c, LUMPED_PHASE + col]
             ph_s[c, k] = math.sin(arg)
             ph_c[c, k] = math.cos(arg)
-            rot_s[c, k] = math.sin(0.5 * dt * lump[c, LUMPED_OMEGA + col])
-            rot_c[c, k] = math.cos(0.5 * dt * lump[c, LUMPED_OMEGA + col])
+
+
+@njit(cache=True)
+def lumped_rotations(lump, dt, rot_s, rot_c):
+    """sin, cos of every sinusoid's half-step advance ω·dt/2."""
+    for c in range(6):
+        for k in range(rot_s.shape[1]):
+            rot_s[c, k] = math.sin(0.5 * dt * lump[c, LUMPED_OMEGA + LUMPED_STRIDE * k])
+            rot_c[c, k] = math.cos(0.5 * dt * lump[c, LUMPED_OMEGA + LUMPED_STRIDE * k])
+
+
+def lumped_trig(lump: np.ndarray, dt: float) -> np.ndarray:
+    """The lumped sinusoids' trigonometry for :func:`integrate`, (4, 6, k): [0], [1] sin, cos of
+    the arguments (the kernel's scratch), [2], [3] sin, cos of the half-step advance ω·dt/2."""
+    trig = np.zeros((4, 6, (lump.shape[1] - 1) // LUMPED_STRIDE))
+    lumped_rotations(lump, dt, trig[2], trig[3])
+    return trig
 
 
 @njit(cache=True, inline="always")
@@ -344,33 +376,36 @@ def _report(y, u, delta, xw, k, held, prm, out):
 
 
 @njit(cache=True)
-def integrate(y, n, step0, prm, A, u_mix, w_cmd, lump, xw, turb, noise, gusts, gnd, out):
+def integrate(y, n, step0, prm, A, u_mix, w_cmd, lump, trig, xw, turb, noise, gusts, gnd, out, scratch=None):
     """Integrate ``n`` classic RK4 steps in place; diagnostics at the end time into ``out``.
 
     y (16,) state + rotor speeds; step0 global index of the first step (t = (step0 + i)·dt);
     prm (P_LEN,) :func:`kernel_params`; A (4, 4) allocation; u_mix (4,) the mixer's U;
-    w_cmd (4,) commanded rotor speeds; lump (6, LUMPED_COLS) lumped profile; xw wind state and
+    w_cmd (4,) commanded rotor speeds; lump (6, LUMPED_COLS) lumped profile; trig its
+    :func:`lumped_trig` for dt (scratch rows written); xw wind state and
     turb (TURB_COEF_LEN,) turbulence coefficients (sim_vehicle.disturbance layouts); noise (k, 5)
     unit white noise, one row per turbulence update in this call; gusts (k, 5) gust events;
-    gnd (G_LEN,) ground-contact state; out (OUT_LEN,).  Everything but the inputs is updated.
+    gnd (G_LEN,) ground-contact state; out (OUT_LEN,); scratch (SCRATCH_LEN,) working space
+    (layout S_*; None: allocated here; every entry is written before it is read).  Everything but
+    the inputs is updated.
     """
     dt = prm[P_DT]
     every = int(prm[P_WIND_EVERY])
     wind_on = prm[P_WIND_ON] > 0.0
     lag = prm[P_INV_TAU] > 0.0
-    u = np.empty(4)  # U acting
+    if scratch is None:
+        scratch = np.empty(SCRATCH_LEN)
+    ys = scratch[S_YS : S_YS + 16]
+    k = scratch[S_K : S_K + 16]  # derivative at the latest stage
+    acc = scratch[S_ACC : S_ACC + 16]  # k1 + 2 k2 + 2 k3
+    delta = scratch[S_DELTA : S_DELTA + 6]
+    u = scratch[S_U : S_U + 4]  # U acting
     if not lag:  # no motor lag: the mixer's U, the rotors turn at the mixer's speeds
         for r in range(4):
             u[r] = u_mix[r]
             y[12 + r] = w_cmd[r]
-    ys = np.empty(16)
-    k = np.empty(16)  # derivative at the latest stage
-    acc = np.empty(16)  # k1 + 2 k2 + 2 k3
-    delta = np.empty(6)
-    nsin = (lump.shape[1] - 1) // LUMPED_STRIDE
-    ph_s, ph_c = np.empty((6, nsin)), np.empty((6, nsin))
-    rot_s, rot_c = np.empty((6, nsin)), np.empty((6, nsin))
-    lumped_start(lump, step0 * dt, dt, ph_s, ph_c, rot_s, rot_c)
+    ph_s, ph_c, rot_s, rot_c = trig[0], trig[1], trig[2], trig[3]
+    lumped_start(lump, step0 * dt, ph_s, ph_c)
     onset = math.exp(-step0 * dt / prm[P_BIAS_TAU])
     onset_half_step = math.exp(-0.5 * dt / prm[P_BIAS_TAU])
     lumped_value(lump, onset, ph_s, delta)
@@ -407,6 +442,25 @@ def integrate(y, n, step0, prm, A, u_mix, w_cmd, lump, xw, turb, noise, gusts, g
                 if stage != 3:
                     _accumulate(acc, k, 2.0)
     _report(y, u, delta, xw, k, held, prm, out)
+
+
+@njit(cache=True)
+def advance(u, new_u, n, step0, buf, mix, lump, trig, xw, turb, noise, gusts):
+    """One :meth:`Vehicle.step`: with ``new_u``, allocate the command ``u`` (4,) [N, N·m] to rotor
+    speeds (:func:`sim_vehicle.mixer.allocate`), then :func:`integrate` ``n`` steps from step
+    ``step0``; returns the allocation status (1 reduced, 0 fits, −1 non-finite ``u``: nothing is
+    done).  buf (B_LEN,) the vehicle's arrays (layout B_*); mix (2, 4, 4) the allocation A and its
+    inverse; the other arguments as for :func:`integrate`."""
+    y, out, gnd = buf[B_Y : B_Y + 16], buf[B_OUT : B_OUT + OUT_LEN], buf[B_GND : B_GND + G_LEN]
+    prm, w_cmd, u_mix = buf[B_PRM : B_PRM + P_LEN], buf[B_W_CMD : B_W_CMD + 4], buf[B_U_MIX : B_U_MIX + 4]
+    status = 0
+    if new_u:
+        status = allocate(u, mix[0], mix[1], buf[B_W2_MAX], buf[B_IDEAL] > 0.0, w_cmd, u_mix)
+        if status < 0:
+            return status
+    scratch = buf[B_SCRATCH : B_SCRATCH + SCRATCH_LEN]
+    integrate(y, n, step0, prm, mix[0], u_mix, w_cmd, lump, trig, xw, turb, noise, gusts, gnd, out, scratch)
+    return status
 
 
 def kernel_params(p: VehicleParams, config: SimConfig, wind: WindModel) -> np.ndarray:
@@ -479,7 +533,7 @@ class Vehicle:
     """
 
     #: The integrator (compiled); :class:`PythonVehicle` swaps in the interpreted same code.
-    _kernel = staticmethod(integrate)
+    _kernel = staticmethod(advance)
 
     def __init__(self, params: VehicleParams, config: SimConfig) -> None:
         if not isinstance(params, VehicleParams) or not isinstance(config, SimConfig):
@@ -487,26 +541,31 @@ class Vehicle:
         self.params = params
         self.config = config
         self.mixer = Mixer.from_params(params)
-        # what step() passes on each call, looked up once
+        # what step() passes on each call, set up once: the kernel's arrays (views of one buffer)
         mx = self.mixer
-        self._A, self._A_inv, self._w2_max = mx.allocation, mx.allocation_inv, mx.w2_max
-        self._ideal = params.ideal_actuators
+        self._mix = np.stack([mx.allocation, mx.allocation_inv])
         self._dt = config.dt
-        self._y = np.zeros(16)  # state (12) + rotor speeds (4), the kernel's layout
-        self._out = np.zeros(OUT_LEN)
+        self._buf = b = np.zeros(B_LEN)
+        b[B_W2_MAX] = mx.w2_max
+        b[B_IDEAL] = 1.0 if params.ideal_actuators else 0.0
+        self._y = b[B_Y : B_Y + 16]  # state (12) + rotor speeds (4), the kernel's layout
+        self._out = b[B_OUT : B_OUT + OUT_LEN]
         self._state, self._rotors, self._applied = self._y[:12], self._y[12:], self._out[OUT_U : OUT_U + 4]
-        self._gnd = np.zeros(G_LEN)
-        self._w_cmd = np.zeros(4)
-        self._u_mix = np.zeros(4)
+        self._gnd = b[B_GND : B_GND + G_LEN]
+        self._prm = b[B_PRM : B_PRM + P_LEN]
+        self._w_cmd = b[B_W_CMD : B_W_CMD + 4]
+        self._u_mix = b[B_U_MIX : B_U_MIX + 4]
         self._contact: Contact | None = None
+        self._air_cos = self._air_tilt = math.nan  # airborne_max_tilt of this G_AIR_COS
         self.reset()
 
     def reset(self) -> None:
         """Back to t = 0, at rest on the ground at the origin, rotors stopped; re-seed disturbances."""
         lump_seq, wind_seq = np.random.SeedSequence(self.config.seed).spawn(2)
         self._lump = lumped_coefficients(self.config, np.random.default_rng(lump_seq))
+        self._trig = lumped_trig(self._lump, self._dt)
         self.wind = WindModel(self.config, np.random.default_rng(wind_seq))
-        self._prm = kernel_params(self.params, self.config, self.wind)
+        self._prm[:] = kernel_params(self.params, self.config, self.wind)
         self._step_count = 0
         self._y[:] = 0.0
         self._w_cmd[:] = 0.0
@@ -553,7 +612,7 @@ class Vehicle:
         """True while the ground holds the vehicle (z = 0 and net vertical acceleration ≤ 0).
 
         Also true for a vehicle resting where a hard touchdown left it (see :attr:`contact`)."""
-        return bool(self._out[OUT_HELD] > 0.5)
+        return self._out.item(OUT_HELD) > 0.5  # (item: a Python float, cheaper than numpy's)
 
     @property
     def touchdowns(self) -> int:
@@ -564,15 +623,17 @@ class Vehicle:
     def contact(self) -> Contact | None:
         """The last touchdown (:class:`Contact`), None before the first one since the reset."""
         g = self._gnd
-        n = int(g[G_COUNT])
+        n = int(g.item(G_COUNT))
         if n == 0:
             return None
-        if self._contact is None or self._contact.count != n:
-            self._contact = Contact(
-                n, float(g[G_T]), float(g[G_VZ]), float(g[G_VH]), float(g[G_TILT]),
-                float(g[G_MAX_TILT]), bool(g[G_HARD] > 0.0),
-            )  # fmt: skip
-        return self._contact
+        c = self._contact
+        if c is not None and c.count == n:
+            return c
+        self._contact = c = Contact(
+            n, float(g[G_T]), float(g[G_VZ]), float(g[G_VH]), float(g[G_TILT]),
+            float(g[G_MAX_TILT]), bool(g[G_HARD] > 0.0),
+        )  # fmt: skip
+        return c
 
     @property
     def tilt(self) -> float:
@@ -584,7 +645,11 @@ class Vehicle:
     def airborne_max_tilt(self) -> float:
         """Largest tilt [rad] since the vehicle last rested on the ground, checked at every physics
         step (a flip inside one step() call is seen); the resting tilt while on the ground."""
-        return math.acos(min(max(self._gnd[G_AIR_COS], -1.0), 1.0))
+        c = self._gnd.item(G_AIR_COS)
+        if c != self._air_cos:  # (kept while it does not change: mostly, between calls)
+            self._air_cos = c
+            self._air_tilt = math.acos(min(max(c, -1.0), 1.0))
+        return self._air_tilt
 
     def disturbance_now(self) -> np.ndarray:
         """Current total external acceleration beyond Eq. 3.39, (6,): lumped Δ plus wind drag.
@@ -614,13 +679,14 @@ class Vehicle:
             raise ValueError("u must be 4 finite numbers U1..U4")
         if not 0.0 <= duration < math.inf:
             raise ValueError(f"duration must be a finite number >= 0, got {duration!r}")
-        status = allocate(u, self._A, self._A_inv, self._w2_max, self._ideal, self._w_cmd, self._u_mix)
+        status = self._run(int(round(duration / self._dt)), u)
         if status < 0:  # non-finite: nothing was written
             raise ValueError("u must be 4 finite numbers U1..U4")
         self.saturated = status > 0
-        self._run(int(round(duration / self._dt)))
 
-    def _run(self, n: int) -> None:
+    def _run(self, n: int, u: np.ndarray | None = None) -> int:
+        """``n`` physics steps, after allocating the command ``u`` if given (keeping the current
+        rotor commands if None); returns the allocation status (−1: nothing was done)."""
         k0 = self._step_count
         wind = self.wind
         if wind.active:
@@ -634,13 +700,16 @@ class Vehicle:
             noise = wind.noise(updates)
         else:
             turb, gusts, noise = _NO_TURB, _NO_EVENTS, _NO_EVENTS
-        self._kernel(
-            self._y, n, k0, self._prm, self._A, self._u_mix, self._w_cmd, self._lump,
-            wind.kernel_state, turb, noise, gusts, self._gnd, self._out,
+        status = self._kernel(
+            _NO_U if u is None else u, u is not None, n, k0, self._buf, self._mix, self._lump,
+            self._trig, wind.kernel_state, turb, noise, gusts,
         )  # fmt: skip
+        if status < 0:
+            return status
         self._step_count = k0 + n
         if wind.active:
             wind.forget_before(t_end)
+        return status
 
 
 def _interpreted(*kernels) -> dict[str, types.FunctionType]:
@@ -656,7 +725,7 @@ def _interpreted(*kernels) -> dict[str, types.FunctionType]:
 _PLAIN = _interpreted(
     lumped_start, lumped_half_step, lumped_value, _lumped_advance, _second_order_step, wind_update,
     rotor_thrust_torques, derivative, ground_settle, _acos, ground_touchdown, _stage, _accumulate,
-    _freeze_rigid_body, _report, integrate,
+    _freeze_rigid_body, _report, integrate, advance,
 )  # fmt: skip
 
 
@@ -664,8 +733,9 @@ class PythonVehicle(Vehicle):
     """The same vehicle integrated by the Python interpreter (the kernel's source, uncompiled; the
     mixer's allocation stays compiled).  Only for the benchmark baseline and a consistency test."""
 
-    _kernel = staticmethod(_PLAIN["integrate"])
+    _kernel = staticmethod(_PLAIN["advance"])
 
 
 _NO_TURB = np.zeros(TURB_COEF_LEN)
 _NO_EVENTS = np.zeros((0, 5))
+_NO_U = np.zeros(4)
