@@ -642,8 +642,9 @@ def test_an_interrupted_sweep_resumes_from_its_kept_runs(tmp_path, capsys):
     """Each finished run is kept in DIR/runs as it arrives; --resume flies only the missing ones and
     gives the same numbers; without --resume the kept runs are never reused."""
     out = tmp_path / "out"
-    argv = ["--suite", "fronts", "--families", "smc", "--scenarios", "lumped", "--levels", "1,2", "--mu", "zero",
-            "--seeds", "2", "--duration", "1", "--no-plots", "--quiet", "--jobs", "1", "--out", str(out)]  # fmt: skip
+    argv = ["--suite", "fronts", "--families", "smc", "--scenarios", "lumped", "--levels", "1,2",
+            "--mu", "zero", "--seeds", "2", "--duration", "1", "--no-plots", "--quiet", "--jobs", "1",
+            "--out", str(out)]  # fmt: skip
     assert compare.main(argv) == 0
     first = json.loads((out / "summary.json").read_text())
     kept = sorted((out / "runs").glob("*.pkl"))
