@@ -13,7 +13,6 @@ from quadlink.control import FixedGain, ThesisAdaptiveGain, TrackingAdaptiveGain
 from quadlink.control.cascade import input_limits
 from quadlink.control.desired_attitude import CommandFilter, desired_attitude, virtual_commands
 from quadlink.control.params import ChannelParams, discrete_pole_products, get_preset
-from quadlink.control.sliding_surface import sat, sliding_surface
 from quadlink.control.smc_law import SlidingModeChannel
 from quadlink.control.stability import main as stability_main
 from quadlink.control.stability import max_loop_delay, max_whole_period_delay, sampled_delay_radius
@@ -21,9 +20,9 @@ from quadlink.model import NominalModel
 from quadlink.reference import RefSample
 
 
-def test_sliding_surface_and_sat():
-    assert sliding_surface(0.2, -0.1, 2.5) == pytest.approx(0.4)  # Eq. 4.2
-    assert (sat(3.0), sat(-3.0), sat(0.25)) == (1.0, -1.0, 0.25)
+def sat(x: float) -> float:
+    """The hand-derived oracle's unit saturation (the law writes its own inline)."""
+    return max(-1.0, min(1.0, x))
 
 
 def test_channel_law_hand_values():
@@ -36,6 +35,8 @@ def test_channel_law_hand_values():
     # outside the boundary layer the switching part is the full ±k/g
     out = ch.update(0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
     assert out.u == pytest.approx(-1.0 * 2.0 - 3.0)  # u_l = −μ s = −2 (ė = 0), then −k
+    out = ch.update(0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 1.0)
+    assert out.s == -2.0 and out.u == pytest.approx(2.0 + 3.0)  # sat(−4) = −1: the full +k
 
 
 def test_thesis_adaptive_gain_barely_moves():

@@ -8,6 +8,13 @@ For a channel  ẍ = f + g·u + Δ  (Eq. 4.1, 4.17-4.22) tracking r with e = x �
 
 which gives ṡ = −μ·s − k·sat(s/ε) + Δ.  k comes from the channel's :class:`ModulationGain`,
 asked *after* u_l is known (the adaptive laws use |u_l|, Eq. 4.71).
+
+The sliding surface s = ė + β·e (Eq. 4.2, per channel Eq. 4.29, 4.35, 4.42, 4.50, 4.58, 4.66) uses
+the thesis's error sign e = state − reference (Eq. 4.28); β > 0 [1/s], and on s = 0 the error
+decays as e^(−βt).  sat clips s/ε to [−1, 1]; it replaces s/‖s‖ everywhere, including the position
+loop (Eq. 4.32, 4.38): inside the boundary layer |s| < ε the switching term is the linear gain k/ε
+on s (docs/thesis.md, "Discrete-time stability").  Both are written inline in :meth:`update`
+(it runs six times per control step).
 """
 
 from __future__ import annotations
@@ -43,10 +50,10 @@ class SlidingModeChannel:
         (g ≠ 0; the callers guard it).  Returns :class:`ChannelOutput`.
         """
         beta = self.beta
-        s = edot + beta * e  # Eq. 4.2 (sliding_surface.sliding_surface, inlined: runs 6x per step)
+        s = edot + beta * e  # Eq. 4.2
         u_l = (ref_acc - beta * edot - self.mu * s - f) / g  # Eq. 4.10 / 4.77
         k = self.gain.update(t, dt, e, edot, s, u_l)
-        x = s / self.eps  # sat(s/ε) (sliding_surface.sat, inlined), see docs/thesis.md
+        x = s / self.eps  # sat(s/ε): clipped to [−1, 1] (module docstring)
         x = 1.0 if x > 1.0 else -1.0 if x < -1.0 else x
         u = u_l - k * x / g  # Eq. 4.9 + 4.11
         return _new(ChannelOutput, (u, u_l, k, s, e, edot))
