@@ -410,15 +410,17 @@ def build_summary(
     ci: str,
     specs: list[RunSpec],
     resumed: dict[str, int] | None = None,
+    prov: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The summary of a sweep.  resumed: {commit: runs} of the runs reused from the run cache
-    (``--resume``), recorded in the header beside this run's own commit."""
+    (``--resume``), recorded in the header beside this run's own commit; prov: the provenance taken
+    when the sweep started (the checkout that flew it; default: now)."""
     suite = thesis if settings["suite"] == "thesis" else fronts
     header = {
         "schema": SCHEMA,
         "suite": settings["suite"],
         "command": command,
-        **provenance(),
+        **(prov or provenance()),
         "settings": settings,
         "weights_sha256": weights_used(specs),
         "scoring": "true vehicle state (in-process: the vehicle's state; MAVLink: the vehicle's truth log); "
@@ -758,7 +760,8 @@ def main(argv: list[str] | None = None) -> int:
                 file=sys.stderr,
             )
             return 2
-    cache = None if args.dry_run else RunCache(out / "runs", provenance()["git"]["commit"])
+    prov = provenance()  # of the checkout that flies, taken before the sweep
+    cache = None if args.dry_run else RunCache(out / "runs", prov["git"]["commit"])
     done, resumed = _resumed(specs, out / "runs") if args.resume else ({}, {})
     if cache is not None and not args.resume:
         cache.clear()  # a fresh sweep never reuses runs silently
@@ -792,7 +795,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         return 130
     wall = time.perf_counter() - t0
-    summary = build_summary(results, settings, command, wall, args.ci, specs, resumed)
+    summary = build_summary(results, settings, command, wall, args.ci, specs, resumed, prov)
     files = write_outputs(summary, out, results, plots=not args.no_plots)
     blocks = render_blocks(summary)
     rc = _update_page(args, blocks)
