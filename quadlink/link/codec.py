@@ -95,6 +95,10 @@ class Frame(NamedTuple):
     raw: bytes
 
 
+#: ``Frame(...)`` without the generated ``__new__`` (one C call per frame on the hot path).
+_new_frame = tuple.__new__
+
+
 class Counters:
     """Receive-path rejections by reason (all integers, for the flight summary and tests)."""
 
@@ -117,14 +121,21 @@ class Counters:
         return {k: getattr(self, k) for k in self.__slots__}
 
 
-def _fast_decoder(msgid: int) -> tuple[Any, struct.Struct, tuple[int, ...] | None]:
-    """(named tuple type, payload unpacker, field order) of a flat message from pymavlink's tables."""
+def _fast_decoder(msgid: int) -> tuple[Any, Any, int, tuple[int, ...] | None]:
+    """(named tuple maker, payload unpacker, payload size, field order) of a flat message, from
+    pymavlink's tables."""
     cls = mavlink.mavlink_map[msgid]
     if sum(cls.lengths) != len(cls.lengths) or "char" in cls.fieldtypes:
         raise ValueError(f"{cls.msgname} has arrays or strings; it cannot use the fast path")
     orders = tuple(cls.orders)
     tup = namedtuple(cls.msgname, cls.fieldnames)  # type: ignore[misc]
-    return tup, cls.unpacker, (None if orders == tuple(range(len(orders))) else orders)
+    unpacker = cls.unpacker
+    return (
+        tup._make,
+        unpacker.unpack_from,
+        unpacker.size,
+        (None if orders == tuple(range(len(orders))) else orders),
+    )
 
 
 class Codec:
@@ -210,7 +221,7 @@ class Codec:
                 if not self._signature_ok(raw, sysid, compid):
                     c.bad_signature += 1
                     continue
-            out.append(Frame(msgid, sysid, compid, raw))
+            out.append(_new_frame(Frame, (msgid, sysid, compid, raw)))
         return out
 
     def _incomplete(self, data: bytes, i: int) -> None:
@@ -235,20 +246,19 @@ class Codec:
     def decode(self, frame: Frame) -> Any:
         """The message of a checked frame: a named tuple for :data:`FAST_MESSAGES`, else pymavlink's
         message object; ``None`` if pymavlink cannot decode it (counted as a bad CRC)."""
-        fast = self._fast.get(frame.msgid)
-        raw = frame.raw
+        fast = self._fast.get(frame[0])
+        raw = frame[3]
         if fast is not None:
-            cls, unpacker, orders = fast
-            v2 = raw[0] == _V2
-            head = 10 if v2 else 6
-            sig = _SIG_LEN if v2 and raw[2] & _SIGNED else 0
-            size = unpacker.size
-            if len(raw) - head - 2 - sig >= size:
-                t = unpacker.unpack_from(raw, head)
+            make, unpack_from, size, orders = fast
+            if raw[0] == _V2:
+                head, end = 10, len(raw) - (2 + _SIG_LEN if raw[2] & _SIGNED else 2)
+            else:
+                head, end = 6, len(raw) - 2
+            if end - head >= size:
+                t = unpack_from(raw, head)
             else:  # MAVLink 2 trims trailing zero bytes of the payload: pad them back
-                payload = raw[head : len(raw) - 2 - sig]
-                t = unpacker.unpack_from(payload + bytes(size - len(payload)))
-            return cls._make(t if orders is None else [t[k] for k in orders])
+                t = unpack_from(raw[head:end] + bytes(size - (end - head)))
+            return make(t if orders is None else [t[k] for k in orders])
         try:
             return self._decoder.decode(bytearray(raw))
         except (mavlink.MAVError, struct.error, ValueError, IndexError, TypeError):

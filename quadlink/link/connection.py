@@ -233,6 +233,28 @@ class MavlinkConnection:
             self.other_systems.update(f.sysid for f in frames if f.sysid != v.sysid)
             return 0
         sysid, compid = v.sysid, v.compid
+        accepted = frames
+        for f in frames:
+            if f[1] != sysid or f[2] != compid:  # another system or component: keep the vehicle's
+                accepted = self._vehicle_frames(frames, sysid, compid)
+                if not accepted:
+                    return 0
+                break
+        if self.tlog is not None:
+            self.tlog.write_many([f[3] for f in accepted])
+        handlers = self._handlers
+        decode = self.codec.decode
+        for f in accepted:
+            hs = handlers.get(f[0])
+            if hs:
+                m = decode(f)
+                if m is not None:
+                    for h in hs:
+                        h(m)
+        return len(accepted)
+
+    def _vehicle_frames(self, frames: list[Frame], sysid: int, compid: int) -> list[Frame]:
+        """The vehicle's frames of ``frames``; the others are remembered or counted."""
         accepted: list[Frame] = []
         for f in frames:
             if f.sysid == sysid and f.compid == compid:
@@ -241,20 +263,7 @@ class MavlinkConnection:
                 self.other_systems.add(f.sysid)
             else:
                 self.stats.other_components += 1
-        if not accepted:
-            return 0
-        if self.tlog is not None:
-            self.tlog.write_many([f.raw for f in accepted])
-        handlers = self._handlers
-        decode = self.codec.decode
-        for f in accepted:
-            hs = handlers.get(f.msgid)
-            if hs:
-                m = decode(f)
-                if m is not None:
-                    for h in hs:
-                        h(m)
-        return len(accepted)
+        return accepted
 
     def _identify(self, f: Frame, addr: Address | None) -> bool:
         """Before the vehicle is known: is ``f`` its first HEARTBEAT?  Pins it if so."""

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import struct
 import time
-from collections.abc import Iterable
+from collections.abc import Sequence
 from pathlib import Path
 from typing import BinaryIO
 
@@ -28,11 +28,11 @@ class TlogWriter:
         if self._f is not None:
             self._put(_STAMP.pack(int(time.time() * 1e6)) + bytes(raw))
 
-    def write_many(self, frames: Iterable[bytes]) -> None:
+    def write_many(self, frames: Sequence[bytes]) -> None:
         """Several frames that arrived together (one datagram or read), one stamp."""
-        if self._f is not None:
+        if self._f is not None and frames:
             stamp = _STAMP.pack(int(time.time() * 1e6))
-            self._put(b"".join(stamp + f for f in frames))
+            self._put(stamp + stamp.join(frames))
 
     def _put(self, data: bytes) -> None:
         assert self._f is not None
