@@ -36,6 +36,7 @@ from sim_vehicle.commands import (
     MASK_ROLL_RATE_IGNORE,
     MASK_YAW_RATE_IGNORE,
     ActuatorSetpoint,
+    AttitudeSetpoint,
     decode_actuator_target,
     decode_attitude_target,
 )
@@ -181,6 +182,7 @@ class InProcessPort:
         """One setpoint from ``out`` (``u`` for actuator output, ``attitude`` for attitude output),
         then one control period of physics under the autopilot."""
         ap, v = self.autopilot, self.vehicle
+        sp: ActuatorSetpoint | AttitudeSetpoint | str
         if self.output == "actuator":
             u = out.u
             if u is None:
