@@ -107,21 +107,15 @@ OUT_LEN = 30
 G_COUNT, G_T, G_VZ, G_VH, G_TILT, G_MAX_TILT, G_HARD, G_AIR_COS, G_BROKEN = range(9)
 G_LEN = 9
 
-#: :func:`integrate`'s scratch: the stage point (16), the latest stage derivative k (16), the RK4
-#: sum k1 + 2 k2 + 2 k3 (16), Δ (6), the U acting (4).
-S_YS, S_K, S_ACC, S_DELTA, S_U = 0, 16, 32, 48, 54
-SCRATCH_LEN = 58
-
 #: One vehicle's kernel arrays in one buffer (:attr:`Vehicle._buf`, passed to :func:`advance` as a
 #: single argument: each array argument costs a numba call ~0.3 µs): state + rotor speeds (16),
 #: output (OUT_LEN), ground-contact state (G_LEN), parameters (P_LEN), commanded rotor speeds (4),
-#: the mixer's U (4), Ω_max² [rad²/s²], ideal actuators (1/0), :func:`integrate`'s scratch.
+#: the mixer's U (4), Ω_max² [rad²/s²], ideal actuators (1/0).
 B_Y, B_OUT, B_GND, B_PRM = 0, 16, 16 + OUT_LEN, 16 + OUT_LEN + G_LEN
 B_W_CMD = B_PRM + P_LEN
 B_U_MIX = B_W_CMD + 4
 B_W2_MAX, B_IDEAL = B_U_MIX + 4, B_U_MIX + 5
-B_SCRATCH = B_U_MIX + 6
-B_LEN = B_SCRATCH + SCRATCH_LEN
+B_LEN = B_U_MIX + 6
 
 
 # ---- lumped disturbance Δ (Eq. 4.17-4.22; profile of sim_vehicle.disturbance) -------------------
@@ -376,7 +370,7 @@ def _report(y, u, delta, xw, k, held, prm, out):
 
 
 @njit(cache=True)
-def integrate(y, n, step0, prm, A, u_mix, w_cmd, lump, trig, xw, turb, noise, gusts, gnd, out, scratch=None):
+def integrate(y, n, step0, prm, A, u_mix, w_cmd, lump, trig, xw, turb, noise, gusts, gnd, out):
     """Integrate ``n`` classic RK4 steps in place; diagnostics at the end time into ``out``.
 
     y (16,) state + rotor speeds; step0 global index of the first step (t = (step0 + i)·dt);
@@ -385,25 +379,21 @@ def integrate(y, n, step0, prm, A, u_mix, w_cmd, lump, trig, xw, turb, noise, gu
     :func:`lumped_trig` for dt (scratch rows written); xw wind state and
     turb (TURB_COEF_LEN,) turbulence coefficients (sim_vehicle.disturbance layouts); noise (k, 5)
     unit white noise, one row per turbulence update in this call; gusts (k, 5) gust events;
-    gnd (G_LEN,) ground-contact state; out (OUT_LEN,); scratch (SCRATCH_LEN,) working space
-    (layout S_*; None: allocated here; every entry is written before it is read).  Everything but
-    the inputs is updated.
+    gnd (G_LEN,) ground-contact state; out (OUT_LEN,).  Everything but the inputs is updated.
     """
     dt = prm[P_DT]
     every = int(prm[P_WIND_EVERY])
     wind_on = prm[P_WIND_ON] > 0.0
     lag = prm[P_INV_TAU] > 0.0
-    if scratch is None:
-        scratch = np.empty(SCRATCH_LEN)
-    ys = scratch[S_YS : S_YS + 16]
-    k = scratch[S_K : S_K + 16]  # derivative at the latest stage
-    acc = scratch[S_ACC : S_ACC + 16]  # k1 + 2 k2 + 2 k3
-    delta = scratch[S_DELTA : S_DELTA + 6]
-    u = scratch[S_U : S_U + 4]  # U acting
+    u = np.empty(4)  # U acting
     if not lag:  # no motor lag: the mixer's U, the rotors turn at the mixer's speeds
         for r in range(4):
             u[r] = u_mix[r]
             y[12 + r] = w_cmd[r]
+    ys = np.empty(16)
+    k = np.empty(16)  # derivative at the latest stage
+    acc = np.empty(16)  # k1 + 2 k2 + 2 k3
+    delta = np.empty(6)
     ph_s, ph_c, rot_s, rot_c = trig[0], trig[1], trig[2], trig[3]
     lumped_start(lump, step0 * dt, ph_s, ph_c)
     onset = math.exp(-step0 * dt / prm[P_BIAS_TAU])
@@ -458,8 +448,7 @@ def advance(u, new_u, n, step0, buf, mix, lump, trig, xw, turb, noise, gusts):
         status = allocate(u, mix[0], mix[1], buf[B_W2_MAX], buf[B_IDEAL] > 0.0, w_cmd, u_mix)
         if status < 0:
             return status
-    scratch = buf[B_SCRATCH : B_SCRATCH + SCRATCH_LEN]
-    integrate(y, n, step0, prm, mix[0], u_mix, w_cmd, lump, trig, xw, turb, noise, gusts, gnd, out, scratch)
+    integrate(y, n, step0, prm, mix[0], u_mix, w_cmd, lump, trig, xw, turb, noise, gusts, gnd, out)
     return status
 
 
