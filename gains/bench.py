@@ -715,6 +715,51 @@ def format_rows(rows: list[Row], markdown: bool = False) -> str:
     return "\n".join([fmt.format(*head)] + [fmt.format(*row).rstrip() for row in body])
 
 
+def why_missed(report: dict[str, Any], rows: list[Row]) -> list[str]:
+    """For each part with a missed target, one sentence of *why*, computed from this run's own
+    figures (the floor each target sits on), never typed in."""
+    missed = {r.part for r in rows if r.met is False}
+    out: list[str] = []
+    m = report.get("mavlink")
+    if "mavlink" in missed and isinstance(m, dict):
+        pp = FLIGHT_S * CONTROL_RATE / m["ping_pong"]["cycles_per_s"]
+        out.append(
+            f"**Lockstep flight.** Two Python processes exchanging the same MAVLink messages over UDP, "
+            f"with no controller and no physics, need {pp:.1f} s for the {FLIGHT_S * CONTROL_RATE:,.0f} "
+            f"cycles of a {FLIGHT_S:g} s flight (target {TARGET_FLIGHT_WALL_S:g} s); the flight adds the "
+            f"controller, the physics and the logs on top, in series (lockstep: each side waits for "
+            f"the other)."
+        )
+    r = report.get("inprocess")
+    c = report.get("controllers")
+    if "inprocess" in missed and isinstance(r, dict):
+        scale = FLIGHT_S / r["flight_seconds"]
+        steps = FLIGHT_S * CONTROL_RATE
+        phys = r["physics_s"] * scale
+        left = (TARGET_INPROCESS_SMC_S - phys) / steps * 1e6
+        smc = c["step_us"].get("smc") if isinstance(c, dict) else None
+        out.append(
+            f"**In-process runs.** The physics alone takes {phys:.2f} s of a {FLIGHT_S:g} s run "
+            f"({phys / steps * 1e6:.0f} µs per control step: {round(1 / CONTROL_RATE / 1e-4)} RK4 steps of "
+            f"1e-4 s), which leaves {left:.0f} µs per control step of the {TARGET_INPROCESS_SMC_S:g} s SMC "
+            f"target for the controller, the reference, the record and the port together"
+            + (f"; the SMC controller step alone measures {smc:.0f} µs." if smc else ".")
+        )
+    if (
+        "controllers" in missed
+        and isinstance(c, dict)
+        and c.get("batched_nets_us") == c.get("batched_nets_us")
+    ):
+        base = c["batched_nets_us"]
+        out.append(
+            f"**Controller steps.** Evaluating the six networks in one batched numpy computation (no "
+            f"control law around it) takes {base:.0f} µs against the {TARGET_STEP_NN_US:g} µs target of a "
+            f"whole NN controller step; the laws are per-channel Python (scalar `math`, ~{len(c['step_us'])} "
+            f"controllers share them), where each step is some hundred interpreted operations."
+        )
+    return out
+
+
 def _run_part(name: str, fn: Any) -> Any:
     t0 = time.perf_counter()
     try:
@@ -795,6 +840,8 @@ def main(argv: list[str] | None = None) -> int:
             rows.append(Row(name, f"{name}: {report[name]}", float("nan"), ""))
     report["rows"] = [asdict(r) for r in rows]
     header = header_line(report)
+    why = why_missed(report, rows)
+    report["why_missed"] = why
     text = format_rows(rows)
     print(header)
     print(text)
@@ -808,7 +855,16 @@ def main(argv: list[str] | None = None) -> int:
                 "Each figure is measured against its baseline in the same run (the docstring of "
                 "`gains/bench.py` says what each baseline is); the ratio is figure / baseline. The machine "
                 "is shared: the load average shows how busy it was; ratios are steadier than absolute "
-                "numbers.\n\n" + format_rows(rows, markdown=True) + "\n"
+                "numbers.\n\n"
+                + format_rows(rows, markdown=True)
+                + "\n"
+                + (
+                    "\n## Why the missed targets are missed\n\nFrom the figures of this run:\n\n"
+                    + "\n".join(f"* {w}" for w in why)
+                    + "\n"
+                    if why
+                    else ""
+                )
             )
     except OSError as exc:
         print(f"quadlink bench: error: cannot write output: {exc.strerror or exc}", file=sys.stderr)

@@ -113,6 +113,21 @@ def test_rows_are_ratios_to_their_baselines_with_targets():
     assert "MISSED" in text
 
 
+def test_why_missed_is_computed_from_the_run():
+    report = {
+        "inprocess": {"flight_seconds": 10.0, "physics_s": 0.08, "run_s": {"smc": 0.3}},
+        "controllers": {"step_us": {"smc": 30.0, "almsmc": 90.0}, "batched_nets_us": 36.0},
+    }
+    rows = bench.inprocess_rows(report["inprocess"]) + bench.controller_rows(report["controllers"])
+    why = bench.why_missed(report, rows)
+    assert len(why) == 2  # no MAVLink part in this report
+    # 0.8 s of physics per 100 s = 32 µs of the 25,000 steps; (1.2 − 0.8) s / 25,000 = 16 µs left
+    assert "takes 0.80 s" in why[0] and "(32 µs per control step" in why[0] and "leaves 16 µs" in why[0]
+    assert "alone measures 30 µs" in why[0] and "takes 36 µs against the 35 µs target" in why[1]
+    met = bench.inprocess_rows({"flight_seconds": 100.0, "physics_s": 0.5, "run_s": {"smc": 1.0}})
+    assert bench.why_missed({"inprocess": {}}, met) == []  # nothing missed: nothing to explain
+
+
 @pytest.mark.parametrize("argv", [["--skip", "gpu"], ["--seconds", "0.1"], ["--train-samples", "5"]])
 def test_bad_options_are_one_line_errors(argv, capsys):
     assert bench.main(argv) == 2
