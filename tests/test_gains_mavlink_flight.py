@@ -14,7 +14,7 @@ integration-test bounds (tests/test_fly_integration.py ``BOUNDS``), the six gain
 the network's [k_min, k_max]; and per position axis x, y, z the RMSE is at most ``TOLERANCE`` ×
 ASMC's RMSE on the same disturbance setting.
 
-Reproduce the numbers: ``python -m pytest tests/test_gains_mavlink_flight.py -q -s`` prints the
+Reproduce the numbers: ``python -m pytest tests/test_gains_mavlink_flight.py -q -s -n 0`` prints the
 RMSE table; ``QUADLINK_NN_FLIGHT_TABLE=docs/figures/nn_mavlink_flights.json python -m pytest
 tests/test_gains_mavlink_flight.py -q`` also writes it for docs/gains.md ("Over MAVLink").
 """
