@@ -16,7 +16,7 @@ Rows (each: the figure, its baseline measured now, their ratio, the target and m
   parse** of those messages in one process, no sockets (the floor of this stack);
 * **in-process run** — a 100 s thesis run per controller (``quadlink.loop.run`` on the in-process
   plant port, one core; ``--quick``: 10 s, scaled) against the **physics alone** (the same
-  ``Vehicle.step`` calls with a constant hover command);
+  ``Vehicle.step`` calls with a constant hover command), each the best of three;
 * **controller step** — one ``update`` per controller [µs] against **six networks evaluated in one
   batched numpy call** (the shipped BP weights stacked over the channels);
 * **training epoch** — seconds per BP and per LM epoch of ``gains.bp``/``gains.lm`` on
@@ -35,6 +35,7 @@ import argparse
 import importlib.util
 import io
 import json
+import math
 import multiprocessing as mp
 import os
 import shlex
@@ -66,6 +67,9 @@ TARGET_INPROCESS_S = 1.6
 TARGET_STEP_SMC_US = 20.0
 TARGET_STEP_NN_US = 35.0
 TARGET_TRAIN_MIN = 30.0
+#: In-process runs and the physics baseline: the best of this many (the machine is shared; the
+#: fastest run is the one least disturbed, as ``timeit`` takes it).
+REPEATS = 3
 
 
 @dataclass
@@ -321,7 +325,8 @@ def mavlink_rows(m: dict[str, Any]) -> list[Row]:
 
 def physics_alone(seconds: float) -> float:
     """Wall seconds of ``seconds`` of the nominal vehicle's physics in 4 ms ``Vehicle.step`` calls
-    with a constant hover command (what an in-process run costs without any controller)."""
+    with a constant hover command (what an in-process run costs without any controller); the best
+    of :data:`REPEATS`."""
     from quadlink.model import NominalModel
     from sim_vehicle.dynamics import Vehicle
     from sim_vehicle.params import SimConfig, VehicleParams
@@ -329,12 +334,15 @@ def physics_alone(seconds: float) -> float:
     v = Vehicle(VehicleParams(), SimConfig())
     u = np.array([NominalModel().hover_thrust, 0.0, 0.0, 0.0])
     v.step(u, 1.0 / CONTROL_RATE)  # JIT / cache warm-up
-    v = Vehicle(VehicleParams(), SimConfig())
     n = int(round(seconds * CONTROL_RATE))
-    t0 = time.perf_counter()
-    for _ in range(n):
-        v.step(u, 1.0 / CONTROL_RATE)
-    return time.perf_counter() - t0
+    best = math.inf
+    for _ in range(REPEATS):
+        v = Vehicle(VehicleParams(), SimConfig())
+        t0 = time.perf_counter()
+        for _ in range(n):
+            v.step(u, 1.0 / CONTROL_RATE)
+        best = min(best, time.perf_counter() - t0)
+    return best
 
 
 def controllers() -> list[str]:
@@ -348,7 +356,7 @@ def controllers() -> list[str]:
 
 def bench_inprocess(seconds: float) -> dict[str, Any]:
     """Wall seconds of a ``seconds`` in-process thesis run (nominal scenario) per controller, and of
-    the physics alone."""
+    the physics alone (each the best of :data:`REPEATS`)."""
     from gains.compare_variants import Variant
     from gains.scenarios import SCENARIOS
     from gains.sweep import RunSpec, fly_inprocess
@@ -358,9 +366,12 @@ def bench_inprocess(seconds: float) -> dict[str, Any]:
     for c in controllers():
         spec = RunSpec("nominal", Variant(c, c), 0, seconds, CONTROL_RATE)
         fly_inprocess(RunSpec("nominal", Variant(c, c), 0, 0.1, CONTROL_RATE), sc)  # warm-up
-        t0 = time.perf_counter()
-        fly_inprocess(spec, sc)
-        out["run_s"][c] = time.perf_counter() - t0
+        best = math.inf
+        for _ in range(REPEATS):
+            t0 = time.perf_counter()
+            fly_inprocess(spec, sc)
+            best = min(best, time.perf_counter() - t0)
+        out["run_s"][c] = best
     return out
 
 
