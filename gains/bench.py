@@ -762,11 +762,13 @@ def why_missed(report: dict[str, Any], rows: list[Row]) -> list[str]:
         and c.get("batched_nets_us") == c.get("batched_nets_us")
     ):
         base = c["batched_nets_us"]
+        smc = c["step_us"].get("smc")
+        left = TARGET_STEP_NN_US - base
         out.append(
             f"**Controller steps.** Evaluating the six networks in one batched numpy computation (no "
             f"control law around it) takes {base:.0f} µs against the {TARGET_STEP_NN_US:g} µs target of a "
-            f"whole NN controller step; the laws are per-channel Python (scalar `math`, ~{len(c['step_us'])} "
-            f"controllers share them), where each step is some hundred interpreted operations."
+            f"whole NN controller step, which leaves {max(left, 0.0):.0f} µs for the cascade's laws"
+            + (f"; those alone (the SMC step, no network) measure {smc:.0f} µs." if smc else ".")
         )
     return out
 
