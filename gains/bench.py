@@ -747,14 +747,18 @@ def why_missed(report: dict[str, Any], rows: list[Row]) -> list[str]:
         scale = FLIGHT_S / r["flight_seconds"]
         steps = FLIGHT_S * CONTROL_RATE
         phys = r["physics_s"] * scale
-        left = (TARGET_INPROCESS_SMC_S - phys) / steps * 1e6
+        smc_missed = any(x.part == "inprocess" and x.met is False and x.name.endswith(", smc") for x in rows)
+        target, who = (
+            (TARGET_INPROCESS_SMC_S, "SMC") if smc_missed else (TARGET_INPROCESS_S, "per-controller")
+        )
+        left = max((target - phys) / steps * 1e6, 0.0)
         smc = c["step_us"].get("smc") if isinstance(c, dict) else None
         out.append(
             f"**In-process runs.** The physics alone takes {phys:.2f} s of a {FLIGHT_S:g} s run "
             f"({phys / steps * 1e6:.0f} µs per control step: {round(1 / CONTROL_RATE / 1e-4)} RK4 steps of "
-            f"1e-4 s), which leaves {left:.0f} µs per control step of the {TARGET_INPROCESS_SMC_S:g} s SMC "
+            f"1e-4 s), which leaves {left:.0f} µs per control step of the {target:g} s {who} "
             f"target for the controller, the reference, the record and the port together"
-            + (f"; the SMC controller step alone measures {smc:.0f} µs." if smc else ".")
+            + (f"; the SMC controller step alone measures {smc:.0f} µs." if smc and smc == smc else ".")
         )
     if (
         "controllers" in missed
@@ -768,7 +772,11 @@ def why_missed(report: dict[str, Any], rows: list[Row]) -> list[str]:
             f"**Controller steps.** Evaluating the six networks in one batched numpy computation (no "
             f"control law around it) takes {base:.0f} µs against the {TARGET_STEP_NN_US:g} µs target of a "
             f"whole NN controller step, which leaves {max(left, 0.0):.0f} µs for the cascade's laws"
-            + (f"; those alone (the SMC step, no network) measure {smc:.0f} µs." if smc else ".")
+            + (
+                f"; those alone (the SMC step, no network) measure {smc:.0f} µs."
+                if smc and smc == smc
+                else "."
+            )
         )
     return out
 

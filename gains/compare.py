@@ -139,7 +139,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--resume",
         action="store_true",
         help="reuse the finished runs kept in DIR/runs by an earlier (interrupted or split) run of "
-        "the same plan; fly only the rest",
+        "the same plan; fly only the rest (the files are pickles: only a directory you wrote)",
     )
     p.add_argument("--quick", action="store_true", help="short CI run that checks its own outputs")
     p.add_argument("--dry-run", action="store_true", help="print the plan and the time estimate, fly nothing")
@@ -707,19 +707,22 @@ def _update_page(args: argparse.Namespace, blocks: dict[str, str]) -> int:
     return 0
 
 
-def _resumed(specs: list[RunSpec], directory: Path) -> tuple[dict[int, RunResult], dict[str, int]]:
-    """The results of ``specs`` kept in the run cache ``directory`` ({index: result}) and how many
-    each commit flew ({commit: runs})."""
+def _resumed(
+    specs: list[RunSpec], directory: Path, weights: dict[str, str]
+) -> tuple[dict[int, RunResult], dict[str, int]]:
+    """The results of ``specs`` kept in the run cache ``directory`` and flown with these
+    ``weights`` ({index: result}), and how many each commit flew ({commit: runs})."""
     done: dict[int, RunResult] = {}
     commits: dict[str, int] = {}
     if not directory.is_dir():
         return done, commits
-    cache = RunCache(directory)
+    cache = RunCache(directory, weights=weights)
     for i, spec in enumerate(specs):
         hit = cache.load(spec)
         if hit is not None:
             done[i] = hit[0]
-            commits[str(hit[1])] = commits.get(str(hit[1]), 0) + 1
+            who = hit[1] or "unknown"
+            commits[who] = commits.get(who, 0) + 1
     return done, commits
 
 
@@ -761,10 +764,22 @@ def main(argv: list[str] | None = None) -> int:
             )
             return 2
     prov = provenance()  # of the checkout that flies, taken before the sweep
-    cache = None if args.dry_run else RunCache(out / "runs", prov["git"]["commit"])
-    done, resumed = _resumed(specs, out / "runs") if args.resume else ({}, {})
-    if cache is not None and not args.resume:
-        cache.clear()  # a fresh sweep never reuses runs silently
+    commit = str(prov["git"]["commit"]) + ("+dirty" if prov["git"].get("dirty") else "")
+    weights = weights_used(specs)
+    kept = sorted((out / "runs").glob("*" + RunCache.SUFFIX)) if (out / "runs").is_dir() else []
+    if kept and not args.resume and not args.dry_run:
+        print(
+            f"quadlink compare: error: {out}/runs holds {len(kept)} finished runs of an earlier sweep: "
+            f"add --resume to reuse them, or delete {out}/runs to fly everything again",
+            file=sys.stderr,
+        )
+        return 2
+    try:
+        cache = None if args.dry_run else RunCache(out / "runs", commit, weights)
+    except OSError as exc:
+        print(f"quadlink compare: error: cannot write to {out}/runs: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    done, resumed = _resumed(specs, out / "runs", weights) if args.resume else ({}, {})
     if args.resume:
         print(
             f"quadlink compare: resuming: {len(done)} of {len(specs)} runs kept in {out}/runs",
@@ -787,9 +802,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"quadlink compare: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        kept = len(list((out / "runs").glob("*" + RunCache.SUFFIX)))
+        n_kept = len(list((out / "runs").glob("*" + RunCache.SUFFIX)))
         print(
-            f"quadlink compare: interrupted; {kept} finished runs kept in {out}/runs "
+            f"quadlink compare: interrupted; {n_kept} finished runs kept in {out}/runs "
             "(the same command with --resume flies the rest)",
             file=sys.stderr,
         )

@@ -410,17 +410,24 @@ class RunCache:
     or split sweep loses nothing: ``quadlink compare --resume`` flies only the specs not in it.
 
     ``directory`` (``--out DIR``/runs) holds ``<sha256 of the spec>.pkl`` files — the spec, its
-    :class:`RunResult` and the commit that flew it — written atomically (temporary file, then
+    :class:`RunResult`, the commit that flew it (``+dirty`` with uncommitted changes) and the
+    SHA-256 of the network weights then installed — written atomically (temporary file, then
     rename) as each run finishes, and a ``.gitignore`` so the cache is never committed with the
-    results.  They are pickles: load only a directory you wrote.  A worker that died is not cached
-    (its spec is flown again); a failed flight is a result and is.
+    results.  An entry whose weights differ from ``weights`` (retrained, another
+    ``QUADLINK_WEIGHTS_DIR``) is not reused.  A run that raised (``outcome.status == "error"``: a
+    port in use, a worker's exception) and a worker that died are not kept, so a resumed sweep
+    flies them again; a crashed or diverged flight is a result and is kept.  The files are pickles:
+    resume only from a directory you wrote.
     """
 
     SUFFIX = ".pkl"
 
-    def __init__(self, directory: str | Path, commit: str | None = None) -> None:
+    def __init__(
+        self, directory: str | Path, commit: str | None = None, weights: dict[str, str] | None = None
+    ) -> None:
         self.dir = Path(directory)
         self.commit = commit
+        self.weights = dict(weights or {})
         self.dir.mkdir(parents=True, exist_ok=True)
         (self.dir / ".gitignore").write_text("*\n")
 
@@ -428,16 +435,23 @@ class RunCache:
     def key(spec: RunSpec) -> str:
         return hashlib.sha256(repr(spec).encode()).hexdigest()[:32]
 
+    def files(self) -> list[Path]:
+        return sorted(self.dir.glob("*" + self.SUFFIX))
+
     def clear(self) -> None:
-        for f in self.dir.glob("*" + self.SUFFIX):
+        for f in [*self.files(), *self.dir.glob("*.tmp")]:
             f.unlink()
 
     def load(self, spec: RunSpec) -> tuple[RunResult, str | None] | None:
-        """(result, commit that flew it) of ``spec``, or None (absent, unreadable or another spec)."""
+        """(result, commit that flew it) of ``spec``, or None (absent, unreadable, another spec, or
+        flown with other weights)."""
         try:
             with open(self.dir / (self.key(spec) + self.SUFFIX), "rb") as fh:
                 entry = pickle.load(fh)
-        except (OSError, EOFError, pickle.UnpicklingError, AttributeError, ImportError, TypeError):
+        except FileNotFoundError:
+            return None
+        except Exception as exc:  # any unreadable entry (truncated, other Python, other code) is a miss
+            log.warning("run cache: %s unreadable (%s): flown again", spec, type(exc).__name__)
             return None
         if (
             not isinstance(entry, dict)
@@ -445,13 +459,20 @@ class RunCache:
             or not isinstance(entry.get("result"), RunResult)
         ):
             return None
+        flown = entry.get("weights") or {}
+        if any(flown.get(k, v) != v for k, v in self.weights.items()):
+            return None
         return entry["result"], entry.get("commit")
 
     def store(self, result: RunResult) -> None:
+        """Keep ``result`` (not one that raised); OSError when the directory cannot be written."""
+        if result.outcome.get("status") == "error":
+            return
         path = self.dir / (self.key(result.spec) + self.SUFFIX)
         tmp = path.with_suffix(".tmp")
+        entry = {"spec": result.spec, "result": result, "commit": self.commit, "weights": self.weights}
         with open(tmp, "wb") as fh:
-            pickle.dump({"spec": result.spec, "result": result, "commit": self.commit}, fh, protocol=4)
+            pickle.dump(entry, fh, protocol=4)
         os.replace(tmp, path)
 
 
@@ -483,7 +504,11 @@ def run_sweep(
                 r = RunResult(specs[i], False, f"worker error: {type(exc).__name__}: {exc}")
             else:
                 if cache is not None:
-                    cache.store(r)
+                    try:
+                        cache.store(r)
+                    except OSError as exc:  # a full disk must not cost the results in memory
+                        log.warning("run cache %s not writable (%s): runs are no longer kept", cache.dir, exc)
+                        cache = None
             results[i] = r
             failed += not r.ok
             bar.update(1)

@@ -668,8 +668,11 @@ class Vehicle:
             raise ValueError("u must be 4 finite numbers U1..U4")
         if not 0.0 <= duration < math.inf:
             raise ValueError(f"duration must be a finite number >= 0, got {duration!r}")
+        isfinite = math.isfinite
+        if not all(isfinite(x) for x in u.tolist()):  # before _run: its wind draws must not advance
+            raise ValueError("u must be 4 finite numbers U1..U4")
         status = self._run(int(round(duration / self._dt)), u)
-        if status < 0:  # non-finite: nothing was written
+        if status < 0:  # non-finite: nothing was written (the check above makes this a safeguard)
             raise ValueError("u must be 4 finite numbers U1..U4")
         self.saturated = status > 0
 

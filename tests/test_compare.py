@@ -658,7 +658,23 @@ def test_an_interrupted_sweep_resumes_from_its_kept_runs(tmp_path, capsys):
     assert again["header"]["resumed"]["runs"] == 3
     assert _without_wall(again["scenarios"]) == _without_wall(first["scenarios"])
     assert "Resumed: 3 of the 4 runs" in compare.header_text(again)
-    assert (
-        compare.main(argv) == 0 and "resumed" not in json.loads((out / "summary.json").read_text())["header"]
-    )
-    assert "resuming" not in capsys.readouterr().err
+    capsys.readouterr()
+    assert compare.main(argv) == 2  # kept runs are never deleted or reused without being asked
+    assert "holds 4 finished runs" in capsys.readouterr().err and len(list((out / "runs").glob("*.pkl"))) == 4
+
+
+def test_the_run_cache_reuses_only_what_it_can_trust(tmp_path):
+    from gains.sweep import RunCache, RunResult
+
+    spec = RunSpec("lumped", SMC, 0, 1.0)
+    cache = RunCache(tmp_path, "abc", {"digital/lm.npz": "111"})
+    cache.store(RunResult(spec, True, outcome={"status": "complete"}))
+    assert cache.load(spec)[1] == "abc"
+    assert RunCache(tmp_path, weights={"digital/lm.npz": "222"}).load(spec) is None  # retrained weights
+    (tmp_path / (RunCache.key(spec) + RunCache.SUFFIX)).write_bytes(b"\x80\x09garbage")
+    assert cache.load(spec) is None  # unreadable: flown again, no traceback
+    other = RunSpec("lumped", SMC, 1, 1.0)
+    cache.store(RunResult(other, False, "OSError: port in use", outcome={"status": "error"}))
+    assert cache.load(other) is None  # a run that raised is flown again
+    cache.store(RunResult(other, False, "crashed", outcome={"status": "crashed"}))
+    assert cache.load(other)[0].reason == "crashed"  # a failed flight is a result

@@ -620,3 +620,16 @@ def test_the_controller_reads_the_same_nominal_airframe(path):
         raise
     params, _ = load_vehicle_file(path)
     assert {k: getattr(nominal, k) for k in AIRFRAME_KEYS} == {k: getattr(params, k) for k in AIRFRAME_KEYS}
+
+
+def test_a_rejected_non_finite_command_changes_nothing_wind_included():
+    """A NaN command raises before any physics step or wind draw: the vehicle then flies on exactly as
+    one that never received it (turbulence and gusts seeded)."""
+    cfg = SimConfig(seed=3, wind_speed=5.0, turbulence="moderate", gusts=True)
+    a, b = Vehicle(VehicleParams(), cfg), Vehicle(VehicleParams(), cfg)
+    hover = np.array([VehicleParams().mass * 9.81, 0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match="finite"):
+        a.step(np.array([np.nan, 0.0, 0.0, 0.0]), 0.004)
+    for v in (a, b):
+        v.step(hover, 0.5)
+    np.testing.assert_array_equal(a.state, b.state)
