@@ -233,3 +233,28 @@ def test_signed_lockstep_resends_are_freshly_signed(vehicle):
     for i in range(20):
         lp = link.step(0.0)
         assert lp is not None and lp.time_boot_ms == 4 * (i + 1)
+
+
+def test_a_flood_of_strangers_keeps_at_most_max_pending_parsers():
+    """Hostile peer: 200 source addresses each send an unfinished frame (a parser per address would
+    grow without bound).  The server keeps at most MAX_PENDING_PARSERS of them, dropping the oldest,
+    and still learns a real GCS that speaks up afterwards.  (The messaging object without sockets:
+    no ``--out``, no bind.)"""
+    from types import SimpleNamespace
+
+    from sim_vehicle.dynamics import Vehicle
+    from sim_vehicle.params import SimConfig, VehicleParams
+    from sim_vehicle.server import MAX_PENDING_PARSERS, ServerOptions, VehicleServer
+
+    p, c = VehicleParams(), SimConfig()
+    server = VehicleServer(Vehicle(p, c), p, c, ServerOptions(quiet=True))
+    link = SimpleNamespace(index=0, datagram=True)
+    for i in range(200):
+        server.handle_bytes(link, ("127.0.0.1", 20000 + i), b"\xfd\x09\x00\x00unfinished", 0.0)
+    pending = list(server._pending)
+    assert len(pending) == MAX_PENDING_PARSERS
+    assert pending[0] == (0, ("127.0.0.1", 20000 + 200 - MAX_PENDING_PARSERS)) and pending[-1][1][1] == 20199
+    gcs = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+    hb = gcs.heartbeat_encode(mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, 0).pack(gcs)
+    server.handle_bytes(link, ("127.0.0.1", 30000), hb, 0.0)
+    assert (0, ("127.0.0.1", 30000)) in server._peers and len(server._pending) <= MAX_PENDING_PARSERS
