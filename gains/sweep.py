@@ -401,6 +401,9 @@ class _NoBar:
     def update(self, n: int = 1) -> None:
         pass
 
+    def refresh(self) -> None:
+        pass
+
     def set_postfix_str(self, s: str) -> None:
         pass
 
@@ -495,7 +498,9 @@ def run_sweep(
     results: list[RunResult | None] = [known.get(i) for i in range(len(specs))]
     failed = sum(not r.ok for r in known.values())
     with progress_bar(len(specs), quiet) as bar:
-        bar.update(len(known))
+        if known:  # a resumed sweep starts at what it kept
+            bar.update(len(known))
+            bar.refresh()
         for fut in as_completed(futures):
             i = futures[fut]
             try:
