@@ -323,6 +323,17 @@ def mavlink_rows(m: dict[str, Any]) -> list[Row]:
 # ----------------------------------------------------------------------------- in-process runs
 
 
+def best_wall(fn: Any) -> float:
+    """Wall seconds of the fastest of :data:`REPEATS` calls of ``fn`` (no warm-up call: the
+    callers warm up with a short run, not a whole one)."""
+    best = math.inf
+    for _ in range(REPEATS):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
 def physics_alone(seconds: float) -> float:
     """Wall seconds of ``seconds`` of the nominal vehicle's physics in 4 ms ``Vehicle.step`` calls
     with a constant hover command (what an in-process run costs without any controller); the best
@@ -335,14 +346,15 @@ def physics_alone(seconds: float) -> float:
     u = np.array([NominalModel().hover_thrust, 0.0, 0.0, 0.0])
     v.step(u, 1.0 / CONTROL_RATE)  # JIT / cache warm-up
     n = int(round(seconds * CONTROL_RATE))
-    best = math.inf
-    for _ in range(REPEATS):
-        v = Vehicle(VehicleParams(), SimConfig())
-        t0 = time.perf_counter()
+
+    fresh = [Vehicle(VehicleParams(), SimConfig()) for _ in range(REPEATS)]  # built outside the timing
+
+    def fly() -> None:
+        v = fresh.pop()
         for _ in range(n):
             v.step(u, 1.0 / CONTROL_RATE)
-        best = min(best, time.perf_counter() - t0)
-    return best
+
+    return best_wall(fly)
 
 
 def controllers() -> list[str]:
@@ -366,12 +378,7 @@ def bench_inprocess(seconds: float) -> dict[str, Any]:
     for c in controllers():
         spec = RunSpec("nominal", Variant(c, c), 0, seconds, CONTROL_RATE)
         fly_inprocess(RunSpec("nominal", Variant(c, c), 0, 0.1, CONTROL_RATE), sc)  # warm-up
-        best = math.inf
-        for _ in range(REPEATS):
-            t0 = time.perf_counter()
-            fly_inprocess(spec, sc)
-            best = min(best, time.perf_counter() - t0)
-        out["run_s"][c] = best
+        out["run_s"][c] = best_wall(lambda spec=spec: fly_inprocess(spec, sc))
     return out
 
 

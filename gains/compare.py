@@ -61,7 +61,7 @@ from gains.compare_variants import (
     weights_file,
 )
 from gains.scenarios import SCENARIO_NAMES, SCENARIOS, get_scenarios
-from gains.sweep import RunCache, RunResult, RunSpec, make_executor, run_one, run_sweep
+from gains.sweep import RunCache, RunResult, RunSpec, kept_runs, make_executor, run_one, run_sweep
 
 log = logging.getLogger(__name__)
 
@@ -766,7 +766,7 @@ def main(argv: list[str] | None = None) -> int:
     prov = provenance()  # of the checkout that flies, taken before the sweep
     commit = str(prov["git"]["commit"]) + ("+dirty" if prov["git"].get("dirty") else "")
     weights = weights_used(specs)
-    kept = sorted((out / "runs").glob("*" + RunCache.SUFFIX)) if (out / "runs").is_dir() else []
+    kept = kept_runs(out / "runs")
     if kept and not args.resume and not args.dry_run:
         print(
             f"quadlink compare: error: {out}/runs holds {len(kept)} finished runs of an earlier sweep: "
@@ -802,9 +802,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"quadlink compare: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        n_kept = len(list((out / "runs").glob("*" + RunCache.SUFFIX)))
         print(
-            f"quadlink compare: interrupted; {n_kept} finished runs kept in {out}/runs "
+            f"quadlink compare: interrupted; {len(kept_runs(out / 'runs'))} finished runs kept in {out}/runs "
             "(the same command with --resume flies the rest)",
             file=sys.stderr,
         )

@@ -438,13 +438,6 @@ class RunCache:
     def key(spec: RunSpec) -> str:
         return hashlib.sha256(repr(spec).encode()).hexdigest()[:32]
 
-    def files(self) -> list[Path]:
-        return sorted(self.dir.glob("*" + self.SUFFIX))
-
-    def clear(self) -> None:
-        for f in [*self.files(), *self.dir.glob("*.tmp")]:
-            f.unlink()
-
     def load(self, spec: RunSpec) -> tuple[RunResult, str | None] | None:
         """(result, commit that flew it) of ``spec``, or None (absent, unreadable, another spec, or
         flown with other weights)."""
@@ -477,6 +470,12 @@ class RunCache:
         with open(tmp, "wb") as fh:
             pickle.dump(entry, fh, protocol=4)
         os.replace(tmp, path)
+
+
+def kept_runs(directory: str | Path) -> list[Path]:
+    """The run files a :class:`RunCache` keeps in ``directory`` (none when it does not exist)."""
+    d = Path(directory)
+    return sorted(d.glob("*" + RunCache.SUFFIX)) if d.is_dir() else []
 
 
 def run_sweep(
