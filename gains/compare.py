@@ -41,10 +41,10 @@ from typing import Any
 
 from gains import compare_frontsuite as fronts
 from gains import compare_thesis as thesis
-from gains.compare_analysis import md_table, summarize
+from gains.compare_analysis import md_table, recompare, summarize
 from gains.compare_claims import CLAIMS, FAILS, HOLDS, NA
 from gains.compare_provenance import provenance
-from gains.compare_stats import CONFIDENCE, METHODS
+from gains.compare_stats import CONFIDENCE, METHODS, TIE_RULE
 from gains.compare_variants import (
     FAMILIES,
     FAMILY_BY_NAME,
@@ -430,8 +430,8 @@ def build_summary(
             if ci == "t"
             else "seeded percentile bootstrap (10,000 resamples) of the mean paired log difference",
             "confidence": CONFIDENCE,
-            "tie_rule": "a difference whose interval contains 0 is a tie; deterministic scenarios: exact, "
-            "a tie below 1 %",
+            "ci": ci,
+            "tie_rule": TIE_RULE,
         },
         "runs": len(results),
         "failed": sum(not r.ok for r in results),
@@ -660,10 +660,15 @@ def quick_check(summary: dict[str, Any], specs: list[RunSpec], files: list[Path]
 
 
 def reanalyse(summary: dict[str, Any]) -> dict[str, Any]:
-    """Fronts and claims computed again from the per-seed figures of a summary (what the runs
-    measured), with this checkout's analysis; the header records which commit analysed it."""
+    """Paired comparisons, fronts and claims computed again from the per-seed figures of a summary
+    (what the runs measured), with this checkout's analysis and tie rule; the header records which
+    commit analysed it."""
     suite = thesis if summary["header"]["suite"] == "thesis" else fronts
     summary = json_safe(summary)
+    stats = summary["header"]["statistics"]
+    ci = stats.get("ci") or ("t" if stats["method"].startswith("t-interval") else "bootstrap")
+    recompare(summary["scenarios"], ci)
+    stats.update(ci=ci, tie_rule=TIE_RULE)
     suite.analyse(summary)
     p = provenance()
     summary["header"]["analysis"] = {"commit": p["git"]["commit"], "date_utc": p["date_utc"]}

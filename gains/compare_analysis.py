@@ -201,6 +201,28 @@ def paired_entries(
     )
 
 
+def vs_reference(
+    entries: dict[str, Any], vid: str, ref_id: str, stochastic: bool, method: str, keys: Iterable[str]
+) -> dict[str, Any]:
+    """The ``vs_smc`` part of variant ``vid``'s entry: the paired comparison of each figure of
+    ``keys`` with the entry ``ref_id`` (its SMC reference), from their per-seed figures."""
+    a, b = entries[vid], entries[ref_id]
+    return {"reference": ref_id, **{k: paired_entries(a, b, k, stochastic, method).to_json() for k in keys}}
+
+
+def recompare(scenarios: dict[str, Any], method: str) -> None:
+    """Every variant's ``vs_smc`` of a summary's ``scenarios`` computed again (same reference, same
+    figures) with this checkout's statistics: a re-render applies the current tie rule to the
+    per-seed figures the runs measured."""
+    for sc in scenarios.values():
+        entries = sc["variants"]
+        for vid, e in entries.items():
+            vs = e.get("vs_smc")
+            if vs and vs.get("reference") in entries:
+                keys = [k for k in vs if k != "reference"]
+                e["vs_smc"] = vs_reference(entries, vid, vs["reference"], sc["stochastic"], method, keys)
+
+
 def summarize(
     results: list[RunResult], reference: Any, method: str = "t", vs_keys: tuple[str, ...] = VS_SMC_KEYS
 ) -> dict[str, Any]:
@@ -215,13 +237,7 @@ def summarize(
         for vid, c in by.items():
             ref_id = reference(c.variant)
             if ref_id is not None and ref_id in entries:
-                entries[vid]["vs_smc"] = {
-                    "reference": ref_id,
-                    **{
-                        k: paired_entries(entries[vid], entries[ref_id], k, scen.stochastic, method).to_json()
-                        for k in vs_keys
-                    },
-                }
+                entries[vid]["vs_smc"] = vs_reference(entries, vid, ref_id, scen.stochastic, method, vs_keys)
         out[sc] = {
             "title": scen.title,
             "stochastic": scen.stochastic,
@@ -257,14 +273,16 @@ def fmt_stat(s: Stat) -> str:
 
 def fmt_paired(p: PairedResult | None) -> str:
     """``0.87 [0.81, 0.93]`` (ratio and 95 % CI); "(tie)" when the interval contains 1, "(tie < 1 %)"
-    for an exact deterministic difference below 1 %, "(1 seed)" when untested."""
+    for a difference below 1 % (exact, or whose interval excludes 1), "(1 seed)" when untested."""
     if p is None or p.verdict == "n/a":
         return "—"
     if p.method == "exact":
         return f"{fmt(p.ratio, 3)}{' (tie < 1 %)' if p.verdict == 'tie' else ''}"
     if p.verdict == "untested":
         return f"{fmt(p.ratio, 3)} (1 seed)"
-    tie = " (tie)" if p.verdict == "tie" else ""
+    tie = ""
+    if p.verdict == "tie":
+        tie = " (tie)" if p.ratio_lo <= 1.0 <= p.ratio_hi else " (tie < 1 %)"
     return f"{fmt(p.ratio, 3)} [{fmt(p.ratio_lo, 3)}, {fmt(p.ratio_hi, 3)}]{tie}"
 
 

@@ -394,7 +394,8 @@ def claims_table(summary: dict[str, Any]) -> str:
         "Fair version of each claim: the controller's *front* lies below the other's at equal "
         "chattering Σ|ΔU| (per-axis IAE fronts for the x/y, z and yaw claims; the effort claim at "
         "equal tracking, on both the effort and the chattering front), at every compared cost with a "
-        "95 % paired interval over seeds excluding 1. Fronts that cross, or lie above, make it fail."
+        "95 % paired interval over seeds excluding 1 and a difference of at least 1 %. Fronts that "
+        "cross, or lie above, make it fail."
     )
     return md_table(["Thesis claim", "Table 6.1 supports it", *views], rows) + "\n\n" + note
 

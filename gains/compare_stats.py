@@ -14,10 +14,13 @@ Methods (``method``):
   replacement, numpy Generator seeded with ``seed``, so the interval is reproducible).
 
 Verdicts (:func:`verdict`): ``"lower"`` / ``"higher"`` when the interval excludes 0, ``"tie"`` when
-it contains 0.  With one pair there is no test: a *deterministic* scenario (every seed flies the
-same run) compares its single pair exactly, and a difference below ``MIN_EFFECT`` (1 %) is a tie;
-one pair of a stochastic scenario is ``"untested"``.  No verdict is ever given on a non-finite or
-missing figure (``"n/a"``).
+it contains 0.  A mean difference below ``MIN_EFFECT`` (1 %) is a tie however consistent it is over
+the seeds (:func:`paired_interval`): two controllers that differ by 10⁻⁵ on every seed — the thesis
+suite's networks, which learned the same constant gain — are significantly different and
+practically the same, and no claim turns on such a difference.  With one pair there is no test: a
+*deterministic* scenario (every seed flies the same run) compares its single pair exactly, and a
+difference below ``MIN_EFFECT`` is a tie; one pair of a stochastic scenario is ``"untested"``.
+No verdict is ever given on a non-finite or missing figure (``"n/a"``).
 """
 
 from __future__ import annotations
@@ -31,8 +34,14 @@ import numpy as np
 
 #: Confidence level of every interval.
 CONFIDENCE = 0.95
-#: Below this relative difference a single exact (deterministic) pair is a tie.
+#: Below this relative difference (|a/b − 1|, of the mean paired ratio) a comparison is a tie: one
+#: exact (deterministic) pair, or a stochastic one whose interval excludes 0.
 MIN_EFFECT = 0.01
+#: The verdict rules above in one sentence (summary.json's header, the rendered pages).
+TIE_RULE = (
+    "a difference whose interval contains 0, or whose mean is below 1 %, is a tie; "
+    "deterministic scenarios: exact, a tie below 1 %"
+)
 #: Bootstrap resamples.
 N_BOOT = 10_000
 METHODS: tuple[str, ...] = ("t", "bootstrap")
@@ -209,7 +218,7 @@ def paired_interval(
 ) -> tuple[float, float, float, str, str]:
     """(mean, lo, hi, method, verdict) of paired log differences ``d`` (finite values): the
     interval and verdict rules of the module doc — exact for a deterministic scenario, untested for
-    one stochastic pair, n/a for none."""
+    one stochastic pair, n/a for none, and a tie below ``MIN_EFFECT`` in every case."""
     x = np.asarray(d, dtype=float)
     nan = math.nan
     if x.size == 0:
@@ -221,7 +230,10 @@ def paired_interval(
     if x.size == 1:
         return m, nan, nan, "none", "untested"
     m, lo, hi = mean_ci(x, method, confidence, seed, n_boot)
-    return m, lo, hi, method, verdict(lo, hi)
+    v = verdict(lo, hi)
+    if v in ("lower", "higher") and abs(math.expm1(m)) < MIN_EFFECT:
+        v = "tie"  # significant, but below the smallest difference that counts
+    return m, lo, hi, method, v
 
 
 def paired_log_ratio(

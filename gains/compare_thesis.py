@@ -17,7 +17,9 @@ import math
 from collections.abc import Iterator
 from typing import Any
 
-from gains.compare_analysis import AXES, INPUTS, fmt, fmt_paired, md_table, paired_entries
+import numpy as np
+
+from gains.compare_analysis import AXES, INPUTS, fmt, fmt_paired, md_table, paired_entries, seed_values
 from gains.compare_claims import CLAIMS, LABELS, TABLE_METRICS, counts_text, decide, thesis_ratio
 from gains.compare_stats import PairedResult
 from gains.compare_variants import THESIS_CONTROLLERS, THESIS_TIMINGS, Variant, thesis_variants
@@ -168,6 +170,49 @@ def conditions(summary: dict[str, Any]) -> str:
     return "\n\n".join(lines)
 
 
+#: The per-seed figures whose spread among the adaptive controllers :func:`adaptive_spread` prints.
+SPREAD_KEYS: tuple[tuple[str, str], ...] = (
+    *((f"IAE.{a}", f"IAE {a}") for a in AXES),
+    ("effort", "∫U²"),
+    ("chattering", "Σ|ΔU|"),
+)
+
+
+def adaptive_spread(summary: dict[str, Any]) -> str:
+    """Per timing and figure, the largest per-seed relative difference |a/b − 1| between any two of
+    the adaptive controllers (ASMC and the three networks trained on it): how far apart the
+    controllers are that Table 6.1 ranks against each other."""
+    sc = summary["scenarios"].get(SCENARIO)
+    if sc is None:
+        return "(no run of the thesis scenario)"
+    adaptive = [c for c in THESIS_CONTROLLERS if c != "smc"]
+    rows = []
+    for tag, _, _ in THESIS_TIMINGS:
+        entries = [sc["variants"][_vid(c, tag)] for c in adaptive if _vid(c, tag) in sc["variants"]]
+        row = [
+            tag,
+            ", ".join(LABELS.get(e["variant"]["controller"], e["variant"]["controller"]) for e in entries),
+        ]
+        for key, _ in SPREAD_KEYS:
+            worst = math.nan
+            for i, a in enumerate(entries):
+                for b in entries[i + 1 :]:
+                    seeds = sorted(set(a["seeds"]) & set(b["seeds"]))
+                    ra, rb = seed_values(a, key, seeds), seed_values(b, key, seeds)
+                    ok = np.isfinite(ra) & np.isfinite(rb) & (rb > 0)
+                    if ok.any():
+                        d = float(np.max(np.abs(ra[ok] / rb[ok] - 1.0)))
+                        worst = d if not math.isfinite(worst) else max(worst, d)
+            row.append("—" if not math.isfinite(worst) else f"{100 * worst:.2g} %")
+        rows.append(row)
+    note = (
+        "Largest difference on any seed between any two of the controllers listed, |a/b − 1| of the "
+        "per-seed figure (the same seeds): below 1 % the comparisons between them are ties "
+        "whatever the interval says."
+    )
+    return md_table(["Timing", "controllers", *(lbl for _, lbl in SPREAD_KEYS)], rows) + "\n\n" + note
+
+
 def _seed_range(seeds: list[int]) -> str:
     if not seeds:
         return "none"
@@ -192,19 +237,21 @@ def claims_table(summary: dict[str, Any]) -> str:
     ]
     note = (
         "A claim holds when every comparison it needs (e.g. ABPSMC's x IAE below SMC's) has a 95 % "
-        "paired interval over seeds entirely in the claimed direction; it does not hold when one is "
-        "entirely the other way; ties (interval containing 1) leave it not resolved."
+        "paired interval over seeds entirely in the claimed direction and a difference of at least "
+        "1 %; it does not hold when one is so the other way; ties (an interval containing 1, or a "
+        "difference below 1 %) leave it not resolved."
     )
     return md_table(head, rows) + "\n\n" + note
 
 
 def render(summary: dict[str, Any]) -> dict[str, str]:
     """The suite's Markdown blocks from a summary.json: conditions, Table 6.1 and effort per timing,
-    claims."""
+    the spread among the adaptive controllers, claims."""
     blocks = {"thesis-conditions": conditions(summary)}
     if SCENARIO in summary["scenarios"]:
         for tag, _, _ in THESIS_TIMINGS:
             blocks[f"thesis-table-{tag}"] = table_6_1(summary, tag)
             blocks[f"thesis-effort-{tag}"] = effort_table(summary, tag)
+    blocks["thesis-spread"] = adaptive_spread(summary)
     blocks["thesis-claims"] = claims_table(summary)
     return blocks

@@ -3,6 +3,7 @@ failed runs, parameter files, Dask and MAVLink sweeps, the results page."""
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 from pathlib import Path
@@ -11,10 +12,10 @@ import numpy as np
 import pytest
 
 from gains import compare, compare_frontsuite, compare_thesis
-from gains.compare_analysis import make_cells, summarize
+from gains.compare_analysis import fmt_paired, make_cells, summarize
 from gains.compare_claims import CLAIMS, FAILS, HOLDS, NA, OPEN, claim_verdict
 from gains.compare_fronts import Point, compare_fronts, interp_front, lowest_segments, pareto_front
-from gains.compare_stats import mean_ci, paired_log_ratio, t_cdf, t_quantile
+from gains.compare_stats import TIE_RULE, mean_ci, paired_log_ratio, t_cdf, t_quantile
 from gains.compare_variants import (
     MU_TABLE_4_3,
     Variant,
@@ -66,6 +67,10 @@ def test_tie_rules_one_pair_and_failed_pairs():
     assert paired_log_ratio([1.005], [1.0], stochastic=False).verdict == "tie"
     exact = paired_log_ratio([1.02], [1.0], stochastic=False)
     assert exact.verdict == "higher" and exact.method == "exact" and exact.lo == exact.hi
+    # ten seeds all 0.1 % lower: the interval excludes 0, but below 1 % it is a tie, not a win
+    tiny = paired_log_ratio(np.linspace(1.0, 2.0, 10) * 0.999, np.linspace(1.0, 2.0, 10))
+    assert tiny.hi < 0 and tiny.verdict == "tie" and fmt_paired(tiny).endswith("(tie < 1 %)")
+    assert paired_log_ratio(np.linspace(1.0, 2.0, 10) * 0.98, np.linspace(1.0, 2.0, 10)).verdict == "lower"
     # one seed of a stochastic scenario: no test, no verdict
     assert paired_log_ratio([1.5], [1.0]).verdict == "untested"
     # a failed run (NaN) drops its pair; nothing left → n/a
@@ -384,6 +389,23 @@ def thesis_run(tmp_path_factory):
     return _summary_of(argv, out), out
 
 
+def test_render_applies_the_current_tie_rule_to_the_measured_figures(thesis_run):
+    """A re-render recomputes every paired comparison from the per-seed figures: a variant 0.1 %
+    below SMC on every seed (a stored verdict from an older rule says "lower") comes out a tie."""
+    s = copy.deepcopy(thesis_run[0])
+    s["header"]["statistics"]["tie_rule"] = "an older rule"
+    sc = next(iter(s["scenarios"].values()))
+    entries = sc["variants"]
+    vid, e = next((k, v) for k, v in entries.items() if v["variant"]["controller"] == "asmc")
+    ref = entries[e["vs_smc"]["reference"]]
+    e["per_seed"]["tracking"] = [None if x is None else 0.999 * x for x in ref["per_seed"]["tracking"]]
+    e["vs_smc"]["tracking"]["verdict"] = "lower"
+    out = compare.reanalyse(s)
+    got = out["scenarios"][next(iter(s["scenarios"]))]["variants"][vid]["vs_smc"]["tracking"]
+    assert got["ratio"] == pytest.approx(0.999) and got["verdict"] == "tie"
+    assert out["header"]["statistics"]["tie_rule"] == TIE_RULE
+
+
 def test_thesis_quick_end_to_end(thesis_run):
     s, out = thesis_run
     sc = s["scenarios"][compare_thesis.SCENARIO]
@@ -393,6 +415,22 @@ def test_thesis_quick_end_to_end(thesis_run):
     assert all(set(c["timings"]) == {"T=1e-4s", "250Hz"} for c in s["claims"])
     md = (out / "summary.md").read_text()
     assert "thesis IAE/SMC" in md and "below Table 4.3's η" in md
+
+
+def test_spread_among_the_adaptive_controllers(thesis_run):
+    """The thesis-spread block prints the largest per-seed difference between adaptive controllers."""
+    s = copy.deepcopy(thesis_run[0])
+    var = s["scenarios"][compare_thesis.SCENARIO]["variants"]
+    twin = copy.deepcopy(var["asmc/250Hz"])
+    twin["variant"]["controller"] = "abpsmc"
+    twin["per_seed"]["IAE.x"] = [1.005 * x for x in twin["per_seed"]["IAE.x"]]
+    var["abpsmc/250Hz"] = twin
+    rows = compare_thesis.adaptive_spread(s).splitlines()
+    row_250 = next(r for r in rows if r.startswith("| 250Hz"))
+    cells = [c.strip() for c in row_250.strip("|").split("|")]
+    assert cells[1] == "ASMC, ABPSMC" and cells[2] == "0.5 %" and cells[3] == "0 %"
+    row_t = next(r for r in rows if r.startswith("| T=1e-4s"))
+    assert row_t.count("—") == len(compare_thesis.SPREAD_KEYS)  # one adaptive controller: no pair
 
 
 def test_quick_fails_when_a_controller_cannot_be_built(tmp_path, capsys, monkeypatch):
