@@ -90,8 +90,10 @@ def grid(lo: float, hi: float, n: int = N_GRID) -> np.ndarray:
 class GridComparison:
     """Family A against B at each cost of a grid over their overlap.
 
-    cost: the grid; ratio: IAE_A/IAE_B of the mean fronts; mean, lo, hi: per-seed mean of
-    ln(IAE_A/IAE_B) and its interval (NaN when fewer than 2 seeds have both fronts there);
+    cost: the grid; ratio: the paired estimate exp(mean) — the geometric mean over seeds of
+    IAE_A/IAE_B on each seed's fronts, the figure the interval is about — or, where no seed has
+    both fronts, IAE_A/IAE_B of the mean fronts; mean, lo, hi: per-seed mean of ln(IAE_A/IAE_B)
+    and its interval (NaN when fewer than 2 seeds have both fronts there);
     n: seeds used per grid point; verdicts: per grid point "lower" (A's front below B's), "higher",
     "tie", "untested" (no interval), "n/a".
     """
@@ -145,7 +147,7 @@ def compare_fronts(
     if ov is None:
         return None
     costs = grid(*ov, n_grid)
-    ratio = np.array([interp_front(mean_a, c) / interp_front(mean_b, c) for c in costs])
+    mean_ratio = [interp_front(mean_a, c) / interp_front(mean_b, c) for c in costs]
     common = sorted(set(seeds_a) & set(seeds_b))
     means, los, his, ns, vs = [], [], [], [], []
     for c in costs:
@@ -162,9 +164,16 @@ def compare_fronts(
         los.append(lo)
         his.append(hi)
         vs.append(v)
+    ratio = np.array([_estimate(m, r) for m, r in zip(means, mean_ratio, strict=True)])
     return GridComparison(
         a, b, costs, ratio, np.array(means), np.array(los), np.array(his), np.array(ns), tuple(vs)
     )
+
+
+def _estimate(mean_log: float, mean_front_ratio: float) -> float:
+    """The ratio printed beside an interval: the paired estimate exp(mean ln ratio) when seeds gave
+    one (so it lies inside its interval), else the mean fronts' ratio."""
+    return math.exp(mean_log) if math.isfinite(mean_log) else mean_front_ratio
 
 
 @dataclass(frozen=True)
@@ -172,9 +181,12 @@ class Segment:
     """A cost range [lo, hi] where one family's front is lowest, and by how much.
 
     best: the family with the lowest mean-front IAE there; runner_up: the next lowest (None when
-    only one family is defined); ratio_min, ratio_max: range of IAE_best/IAE_runner_up over the
-    segment's grid points; verdict: "lower" if every point's interval lies below 0, "tie" if any
-    contains 0, "untested" otherwise; lo_ci, hi_ci: the widest interval (as ratios) over the points.
+    only one family is defined); ratio_min, ratio_max: range over the segment's grid points of
+    IAE_best/IAE_runner_up, the paired estimate over seeds as in :class:`GridComparison` (so the
+    mean fronts can rank ``best`` first while the paired estimate is above 1); verdict: one for
+    the segment's points (:func:`_merge_verdicts`: "lower" if every interval lies below 0, "tie",
+    "higher", "mixed", "untested", "n/a"); ci_lo, ci_hi: the widest interval (as ratios) over the
+    points, which holds every printed estimate.
     """
 
     lo: float
@@ -189,13 +201,16 @@ class Segment:
 
 
 def _merge_verdicts(verdicts: set[str]) -> str:
-    """One verdict for a segment: "lower" only if every point is significantly lower."""
+    """One verdict for a segment: "lower" only if every point is significantly lower; "tie" if any
+    point is a tie; "higher" if the seeds' own fronts put the mean fronts' best significantly above
+    the runner-up (at some points, "mixed" when others are lower); then "untested", "n/a"."""
     if verdicts == {"lower"}:
         return "lower"
-    for v in ("tie", "higher", "untested"):
-        if v in verdicts:
-            return "tie" if v == "higher" else v
-    return "n/a"
+    if "tie" in verdicts:
+        return "tie"
+    if "higher" in verdicts:
+        return "mixed" if "lower" in verdicts else "higher"
+    return "untested" if "untested" in verdicts else "n/a"
 
 
 def lowest_segments(
@@ -232,8 +247,8 @@ def lowest_segments(
             ya, yb = interp_front(seeds[best][s], c), interp_front(seeds[ru][s], c)
             if math.isfinite(ya) and math.isfinite(yb):
                 d.append(math.log(ya) - math.log(yb))
-        ratio = vals[best] / vals[ru]
-        _, lo_, hi_, _, v = paired_interval(d, stochastic=stochastic, method=method)
+        m, lo_, hi_, _, v = paired_interval(d, stochastic=stochastic, method=method)
+        ratio = _estimate(m, vals[best] / vals[ru])
         rows.append((c, best, ru, ratio, v, lo_, hi_))
     segs: list[Segment] = []
     i = 0

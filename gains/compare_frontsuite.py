@@ -312,6 +312,18 @@ def _range(lo: float | None, hi: float | None) -> str:
     return a if a == b else f"{a}–{b}"
 
 
+#: How :func:`dominance_text` words a segment's verdict (``compare_fronts._merge_verdicts``).
+SEGMENT_WORDS = {
+    "lower": "significantly lower",
+    "tie": "a tie",
+    "higher": "higher on the seeds' own fronts: first only on the seed-averaged ones",
+    "mixed": "lower at some costs and higher at others on the seeds' own fronts",
+    "untested": "untested (1 seed)",
+}
+#: Segment verdicts that come with an interval.
+TESTED = ("lower", "tie", "higher", "mixed")
+
+
 def dominance_text(summary: dict[str, Any], view: str = "mu=zero") -> str:
     """Per scenario and cost, in words: which family's front is lowest over which cost range, and
     by how much against the runner-up (paired over seeds)."""
@@ -331,10 +343,11 @@ def dominance_text(summary: dict[str, Any], view: str = "mu=zero") -> str:
                     continue
                 r_lo, r_hi = s["ratio_min"], s["ratio_max"]
                 ratio = _range(r_lo, r_hi)
-                how = {"lower": "significantly lower", "tie": "a tie", "untested": "untested (1 seed)"}.get(
-                    s["verdict"], s["verdict"]
-                )
-                ci = _interval(s["ci_lo"], s["ci_hi"]) if s["verdict"] in ("lower", "tie") else ""
+                how = SEGMENT_WORDS.get(s["verdict"], s["verdict"])
+                ci = _interval(s["ci_lo"], s["ci_hi"]) if s["verdict"] in TESTED else ""
+                if not summary["scenarios"].get(name, {}).get("stochastic", True):
+                    ci = ""  # every seed flies the same run: one exact pair, no interval
+                    how = {"lower": "lower, exact", "tie": "a tie (< 1 %), exact"}.get(s["verdict"], how)
                 other = _label(s["runner_up"])
                 words.append(f"{_label(s['best'])} lowest at {span} ({ratio}× {other}'s IAE{ci}: {how})")
             parts.append(f"at equal {cost}: " + "; ".join(words))

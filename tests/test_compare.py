@@ -129,7 +129,8 @@ def test_front_dominance_on_synthetic_data():
     mb, sb = _family(1.0, 10, 0.02, rng)
     g = compare_fronts("a", "b", ma, mb, sa, sb)
     assert g is not None and set(g.verdicts) == {"lower"}
-    assert np.allclose(g.ratio, 0.8)
+    assert np.allclose(g.ratio, 0.8, rtol=0.02)  # the paired estimate over the noisy seeds
+    assert np.all((np.exp(g.lo) <= g.ratio) & (g.ratio <= np.exp(g.hi)))
     assert compare_frontsuite.combine(g) == "lower"
     # the same fronts within noise of each other: ties
     mc, sc = _family(1.0, 10, 0.2, rng)
@@ -140,6 +141,22 @@ def test_front_dominance_on_synthetic_data():
     g_far = compare_fronts("a", "far", ma, far, sa, dict.fromkeys(range(10), far))
     assert g_far.cost[0] == pytest.approx(100.0) and set(g_far.verdicts) == {"higher"}
     assert compare_fronts("a", "none", ma, [], sa, {}) is None
+
+
+def test_printed_ratio_is_the_paired_estimate_inside_its_interval():
+    # the seed-averaged front of A lies below B's, but on every seed A's front is 20 % above B's:
+    # the printed ratio is the estimate the interval is about (1.2), not the mean fronts' 0.5
+    rng = np.random.default_rng(3)
+    mb, sb = _family(1.0, 10, 0.02, rng)
+    ma = [Point(p.cost, 0.5 * p.iae) for p in mb]
+    sa = {s: [Point(p.cost, 1.2 * p.iae) for p in f] for s, f in sb.items()}
+    g = compare_fronts("a", "b", ma, mb, sa, sb)
+    assert np.allclose(g.ratio, 1.2) and set(g.verdicts) == {"higher"}
+    assert np.all((np.exp(g.lo) <= g.ratio) & (g.ratio <= np.exp(g.hi)))
+    segs = lowest_segments({"a": ma, "b": mb}, {"a": sa, "b": sb})
+    assert [s.best for s in segs] == ["a"] and segs[0].verdict == "higher"  # ranked first, yet above
+    assert segs[0].ci_lo <= segs[0].ratio_min <= segs[0].ratio_max <= segs[0].ci_hi
+    assert segs[0].ratio_min == pytest.approx(1.2)
 
 
 def test_crossing_fronts_and_lowest_segments():
