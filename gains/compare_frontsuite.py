@@ -379,6 +379,47 @@ def vs_smc_table(summary: dict[str, Any], view: str = "mu=zero", cost: str = "ch
     return md_table(["Scenario", *(_label(f) for f in fams)], rows)
 
 
+#: One letter per compared cost in :func:`crossings_table`.
+_MARK = {"lower": "L", "higher": "H", "tie": "t", "untested": "u", "n/a": "-"}
+
+
+def crossings_table(summary: dict[str, Any], view: str = "mu=zero") -> str:
+    """Every ``crossing`` of a family's front with SMC's: the verdict at each compared cost and
+    where, and by how much, the family's front is below SMC's."""
+    rows = []
+    for name, by_view in summary.get("fronts", {}).items():
+        for cost in COSTS:
+            for f, g in by_view[view][cost]["vs_smc"].items():
+                if g["verdict_overall"] != "crossing":
+                    continue
+                low = [
+                    (c, r)
+                    for c, r, v in zip(g["cost"], g["ratio"], g["verdict"], strict=True)
+                    if v == "lower" and c is not None and r is not None
+                ]
+                marks = "".join(_MARK.get(v, "?") for v in g["verdict"])
+                rows.append(
+                    [
+                        name,
+                        _label(f),
+                        cost,
+                        f"`{marks}`",
+                        f"{_range(min(c for c, _ in low), max(c for c, _ in low))}× SMC's" if low else "—",
+                        f"{_range(min(r for _, r in low), max(r for _, r in low))}×" if low else "—",
+                    ]
+                )
+    if not rows:
+        return "(no crossing fronts)"
+    note = (
+        "Per compared cost, cheapest first (the grid over the fronts' overlap): L = the family's "
+        "front significantly below SMC's, H = above, t = a tie, u = untested. The last two columns: "
+        "the costs (relative to SMC's level 1) where it is below, and its IAE there as a ratio to "
+        "SMC's (the paired estimate)."
+    )
+    head = ["Scenario", "Family", "at equal", "verdict per cost", "below SMC's front at", "IAE/SMC there"]
+    return md_table(head, rows) + "\n\n" + note
+
+
 def verdict_counts(per: dict[str, Any]) -> str:
     """ "holds in 3 of 10 (a, b, c); fails in d; not resolved in e" from scenario → verdict."""
     by: dict[str, list[str]] = {}
@@ -465,6 +506,8 @@ def render(summary: dict[str, Any]) -> dict[str, str]:
             blocks[f"fronts-dominance{name}"] = dominance_text(summary, view)
             blocks[f"fronts-vs-smc{name}"] = vs_smc_table(summary, view, "chattering")
             blocks[f"fronts-vs-smc-effort{name}"] = vs_smc_table(summary, view, "effort")
+    if "mu=zero" in views:
+        blocks["fronts-crossings"] = crossings_table(summary, "mu=zero")
     blocks["fronts-claims"] = claims_table(summary)
     blocks["fronts-noise"] = noise_table(summary, sigma)
     return blocks

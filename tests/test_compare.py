@@ -169,7 +169,21 @@ def test_crossing_fronts_and_lowest_segments():
         return {s: [Point(p.cost, p.iae * math.exp(rng.normal(0, 0.01))) for p in front] for s in range(8)}
 
     sa, sb = seeds(a), seeds(b)
-    assert compare_frontsuite.combine(compare_fronts("a", "b", a, b, sa, sb)) == "crossing"
+    g = compare_fronts("a", "b", a, b, sa, sb)
+    assert compare_frontsuite.combine(g) == "crossing"
+    # the crossings block: one row, the verdict cost by cost (below at the cheap end, above at the
+    # dear end), and only the costs where A is below with A's ratio there
+    entry = {**g.summary(), "verdict_overall": "crossing"}
+    summary = {
+        "fronts": {"sc": {"mu=zero": {"effort": {"vs_smc": {"a": entry}}, "chattering": {"vs_smc": {}}}}}
+    }
+    text = compare_frontsuite.crossings_table(summary)
+    row = next(line for line in text.splitlines() if line.startswith("| sc |"))
+    marks = row.split("`")[1]
+    assert marks[0] == "L" and marks[-1] == "H" and len(marks) == len(g.cost)
+    below = [r for r, v in zip(g.ratio, g.verdicts, strict=True) if v == "lower"]
+    assert f"{max(below):.3g}×" in row and all(r < 1 for r in below)
+    assert compare_frontsuite.crossings_table({"fronts": {}}) == "(no crossing fronts)"
     segs = lowest_segments({"a": a, "b": b}, {"a": sa, "b": sb})
     assert [s.best for s in segs] == ["a", "b"]
     assert (
