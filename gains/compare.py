@@ -411,10 +411,12 @@ def build_summary(
     specs: list[RunSpec],
     resumed: dict[str, int] | None = None,
     prov: dict[str, Any] | None = None,
+    resumed_cpus: dict[str, int] | None = None,
 ) -> dict[str, Any]:
     """The summary of a sweep.  resumed: {commit: runs} of the runs reused from the run cache
-    (``--resume``), recorded in the header beside this run's own commit; prov: the provenance taken
-    when the sweep started (the checkout that flew it; default: now)."""
+    (``--resume``), recorded in the header beside this run's own commit, and resumed_cpus
+    {host CPU: runs} of the same runs; prov: the provenance taken when the sweep started (the
+    checkout that flew it; default: now)."""
     suite = thesis if settings["suite"] == "thesis" else fronts
     header = {
         "schema": SCHEMA,
@@ -441,6 +443,7 @@ def build_summary(
         header["resumed"] = {
             "runs": sum(resumed.values()),
             "by_commit": resumed,
+            "by_cpu": dict(resumed_cpus or {}),
             "note": "runs reused from DIR/runs (--resume), flown by the commits listed; wall_s counts "
             "this invocation only",
         }
@@ -476,13 +479,14 @@ def header_text(summary: dict[str, Any]) -> str:
     git = h["git"]
     v = h["versions"]
     commit = (git["commit"] or "unknown")[:12] + (" (with uncommitted changes)" if git.get("dirty") else "")
+    m = h["machine"]
     pkgs = ", ".join(f"{k} {val}" for k, val in v.items() if val)
     weights = ", ".join(f"`{k}` {sha}" for k, sha in h.get("weights_sha256", {}).items()) or "none"
     return "\n\n".join(
         [
             f"Command: `{h['command']}`",
-            f"Generated {h['date_utc']} UTC at commit `{commit}` on {h['machine']['machine']} "
-            f"({h['machine']['system']}, {h['machine']['cores']} cores); {h['runs']} runs "
+            f"Generated {h['date_utc']} UTC at commit `{commit}` on {m.get('cpu', '?')} "
+            f"({m['machine']}, {m['system']}, {m['cores']} cores); {h['runs']} runs "
             f"({h['failed']} failed) in {h['wall_s']:.0f} s wall. Versions: {pkgs}.",
             f"Scoring: {h['scoring']}. Statistics: {h['statistics']['method']}, "
             f"{round(100 * h['statistics']['confidence'])} %; {h['statistics']['tie_rule']}.",
@@ -497,9 +501,11 @@ def _resumed_text(h: dict[str, Any]) -> list[str]:
     if not r:
         return []
     by = ", ".join(f"`{(c or 'unknown')[:12]}` {n}" for c, n in r["by_commit"].items())
+    cpus = ", ".join(f"{c} {n}" for c, n in r.get("by_cpu", {}).items())
     return [
         f"Resumed: {r['runs']} of the {h['runs']} runs were reused from an earlier invocation "
-        f"(`--resume`; runs per commit: {by}); the wall time counts this invocation only."
+        f"(`--resume`; runs per commit: {by}{'; per host CPU: ' + cpus if cpus else ''}); the wall "
+        "time counts this invocation only."
     ]
 
 
@@ -714,21 +720,24 @@ def _update_page(args: argparse.Namespace, blocks: dict[str, str]) -> int:
 
 def _resumed(
     specs: list[RunSpec], directory: Path, weights: dict[str, str]
-) -> tuple[dict[int, RunResult], dict[str, int]]:
+) -> tuple[dict[int, RunResult], dict[str, int], dict[str, int]]:
     """The results of ``specs`` kept in the run cache ``directory`` and flown with these
-    ``weights`` ({index: result}), and how many each commit flew ({commit: runs})."""
+    ``weights`` ({index: result}), how many each commit flew ({commit: runs}) and how many each
+    host CPU flew ({cpu: runs}; "unknown" for runs kept before the cache recorded it)."""
     done: dict[int, RunResult] = {}
     commits: dict[str, int] = {}
+    cpus: dict[str, int] = {}
     if not directory.is_dir():
-        return done, commits
+        return done, commits, cpus
     cache = RunCache(directory, weights=weights)
     for i, spec in enumerate(specs):
         hit = cache.load(spec)
         if hit is not None:
             done[i] = hit[0]
-            who = hit[1] or "unknown"
+            who, cpu = hit[1] or "unknown", hit[2] or "unknown"
             commits[who] = commits.get(who, 0) + 1
-    return done, commits
+            cpus[cpu] = cpus.get(cpu, 0) + 1
+    return done, commits, cpus
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -780,11 +789,11 @@ def main(argv: list[str] | None = None) -> int:
         )
         return 2
     try:
-        cache = None if args.dry_run else RunCache(out / "runs", commit, weights)
+        cache = None if args.dry_run else RunCache(out / "runs", commit, weights, prov["machine"]["cpu"])
     except OSError as exc:
         print(f"quadlink compare: error: cannot write to {out}/runs: {exc.strerror or exc}", file=sys.stderr)
         return 2
-    done, resumed = _resumed(specs, out / "runs", weights) if args.resume else ({}, {})
+    done, resumed, resumed_cpus = _resumed(specs, out / "runs", weights) if args.resume else ({}, {}, {})
     if args.resume:
         print(
             f"quadlink compare: resuming: {len(done)} of {len(specs)} runs kept in {out}/runs",
@@ -814,7 +823,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         return 130
     wall = time.perf_counter() - t0
-    summary = build_summary(results, settings, command, wall, args.ci, specs, resumed, prov)
+    summary = build_summary(results, settings, command, wall, args.ci, specs, resumed, prov, resumed_cpus)
     files = write_outputs(summary, out, results, plots=not args.no_plots)
     blocks = render_blocks(summary)
     rc = _update_page(args, blocks)

@@ -413,8 +413,9 @@ class RunCache:
     or split sweep loses nothing: ``quadlink compare --resume`` flies only the specs not in it.
 
     ``directory`` (``--out DIR``/runs) holds ``<sha256 of the spec>.pkl`` files — the spec, its
-    :class:`RunResult`, the commit that flew it (``+dirty`` with uncommitted changes) and the
-    SHA-256 of the network weights then installed — written atomically (temporary file, then
+    :class:`RunResult`, the commit that flew it (``+dirty`` with uncommitted changes), the host CPU
+    (numba compiles for it: results are bit-identical per CPU, not across CPUs) and the SHA-256 of
+    the network weights then installed — written atomically (temporary file, then
     rename) as each run finishes, and a ``.gitignore`` so the cache is never committed with the
     results.  An entry whose weights differ from ``weights`` (retrained, another
     ``QUADLINK_WEIGHTS_DIR``) is not reused.  A run that raised (``outcome.status == "error"``: a
@@ -426,10 +427,15 @@ class RunCache:
     SUFFIX = ".pkl"
 
     def __init__(
-        self, directory: str | Path, commit: str | None = None, weights: dict[str, str] | None = None
+        self,
+        directory: str | Path,
+        commit: str | None = None,
+        weights: dict[str, str] | None = None,
+        cpu: str | None = None,
     ) -> None:
         self.dir = Path(directory)
         self.commit = commit
+        self.cpu = cpu
         self.weights = dict(weights or {})
         self.dir.mkdir(parents=True, exist_ok=True)
         (self.dir / ".gitignore").write_text("*\n")
@@ -438,9 +444,9 @@ class RunCache:
     def key(spec: RunSpec) -> str:
         return hashlib.sha256(repr(spec).encode()).hexdigest()[:32]
 
-    def load(self, spec: RunSpec) -> tuple[RunResult, str | None] | None:
-        """(result, commit that flew it) of ``spec``, or None (absent, unreadable, another spec, or
-        flown with other weights)."""
+    def load(self, spec: RunSpec) -> tuple[RunResult, str | None, str | None] | None:
+        """(result, commit that flew it, its host CPU) of ``spec``, or None (absent, unreadable,
+        another spec, or flown with other weights)."""
         try:
             with open(self.dir / (self.key(spec) + self.SUFFIX), "rb") as fh:
                 entry = pickle.load(fh)
@@ -458,7 +464,7 @@ class RunCache:
         flown = entry.get("weights") or {}
         if any(flown.get(k, v) != v for k, v in self.weights.items()):
             return None
-        return entry["result"], entry.get("commit")
+        return entry["result"], entry.get("commit"), entry.get("cpu")
 
     def store(self, result: RunResult) -> None:
         """Keep ``result`` (not one that raised); OSError when the directory cannot be written."""
@@ -466,7 +472,13 @@ class RunCache:
             return
         path = self.dir / (self.key(result.spec) + self.SUFFIX)
         tmp = path.with_suffix(".tmp")
-        entry = {"spec": result.spec, "result": result, "commit": self.commit, "weights": self.weights}
+        entry = {
+            "spec": result.spec,
+            "result": result,
+            "commit": self.commit,
+            "cpu": self.cpu,
+            "weights": self.weights,
+        }
         with open(tmp, "wb") as fh:
             pickle.dump(entry, fh, protocol=4)
         os.replace(tmp, path)

@@ -725,6 +725,10 @@ def test_an_interrupted_sweep_resumes_from_its_kept_runs(tmp_path, capsys):
     assert "resuming: 3 of 4 runs" in err and "plan: suite fronts, 1 runs" in err
     again = json.loads((out / "summary.json").read_text())
     assert again["header"]["resumed"]["runs"] == 3
+    cpu = again["header"]["machine"]["cpu"]  # each kept run says which host CPU flew it
+    assert again["header"]["resumed"]["by_cpu"] == {
+        cpu: 3
+    } and f"per host CPU: {cpu} 3" in compare.header_text(again)
     assert _without_wall(again["scenarios"]) == _without_wall(first["scenarios"])
     assert "Resumed: 3 of the 4 runs" in compare.header_text(again)
     capsys.readouterr()
@@ -736,9 +740,9 @@ def test_the_run_cache_reuses_only_what_it_can_trust(tmp_path):
     from gains.sweep import RunCache, RunResult
 
     spec = RunSpec("lumped", SMC, 0, 1.0)
-    cache = RunCache(tmp_path, "abc", {"digital/lm.npz": "111"})
+    cache = RunCache(tmp_path, "abc", {"digital/lm.npz": "111"}, cpu="Some CPU")
     cache.store(RunResult(spec, True, outcome={"status": "complete"}))
-    assert cache.load(spec)[1] == "abc"
+    assert cache.load(spec)[1:] == ("abc", "Some CPU")
     assert RunCache(tmp_path, weights={"digital/lm.npz": "222"}).load(spec) is None  # retrained weights
     (tmp_path / (RunCache.key(spec) + RunCache.SUFFIX)).write_bytes(b"\x80\x09garbage")
     assert cache.load(spec) is None  # unreadable: flown again, no traceback

@@ -136,7 +136,11 @@ def test_lm_float32_normal_equations_give_the_float64_fit(synth: dataset.Dataset
     for dt in ("float32", "float64"):
         res = train_lm_batched(X, y, Xv, yv, LMConfig(max_epochs=60, ne_dtype=dt), [1, 2, 3])
         fits[dt] = np.array([min(lg.history_val) for _, lg in res])
-    np.testing.assert_allclose(fits["float32"], fits["float64"], rtol=0.02)
+    # float32 normal equations must not cost fit: never worse than float64 by more than 2 %, and the
+    # same fit to 5 % (the paths differ by round-off, and by the host's BLAS kernels: one seed came out
+    # 3.5 % *better* in float32 on an AMD EPYC host, within 2 % on an Intel Xeon one)
+    assert np.all(fits["float32"] <= 1.02 * fits["float64"]), fits
+    np.testing.assert_allclose(fits["float32"], fits["float64"], rtol=0.05)
 
 
 def test_bp_stopping_criteria_fire(synth: dataset.Dataset) -> None:

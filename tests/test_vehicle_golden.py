@@ -5,12 +5,19 @@ names (the fused ``integrate`` with ``prm[0..14]`` / ``turb_c[0..23]``), by
 
     python tests/test_vehicle_golden.py --record
 
-Every later version of the kernel must reproduce those trajectories to round-off: a refactor of
-the physics may not change a result.  The scenarios cover every part of the kernel — lumped Δ,
-mean wind, Dryden turbulence, gusts, motor lag, rotor saturation, ideal actuators, lift-off and
-gentle landings (touchdown below 1 m/s, small tilt) — flown by a small PD hold in closed loop, so a
-difference anywhere shows up in the state.  Hard impacts are not in it: their ground behaviour
-changed on purpose (a crash is no longer levelled; see tests/test_vehicle_dynamics.py).
+Every later version of the kernel must reproduce those trajectories: a refactor of the physics may
+not change a result.  On the CPU they were recorded on they agree to round-off.  numba compiles
+for the host CPU, and on another one (an AMD EPYC host against the Intel Xeon one) a last-bit
+difference in ``windy_lag`` (first seen 6.9 s into the flight) grows in the closed loop to
+≈ 1e-5 (state, rotor speeds, Δ) and ≈ 1e-4 (wind) by the end of its 12 s, while the other
+scenarios stay identical.  The tolerances (``ATOL``) pass that and still fail on a 0.1 % change
+of the mass, which moves every scenario's state by ≈ 1e-3 and its rotor speeds by ≈ 0.2 rad/s.
+
+The scenarios cover every part of the kernel — lumped Δ, mean wind, Dryden turbulence, gusts,
+motor lag, rotor saturation, ideal actuators, lift-off and gentle landings (touchdown below
+1 m/s, small tilt) — flown by a small PD hold in closed loop, so a difference anywhere shows up in
+the state.  Hard impacts are not in it: their ground behaviour changed on purpose (a crash is no
+longer levelled; see tests/test_vehicle_dynamics.py).
 """
 
 from __future__ import annotations
@@ -28,6 +35,8 @@ from sim_vehicle.params import SimConfig, VehicleParams
 GOLDEN = Path(__file__).parent / "data" / "vehicle_golden.npz"
 PERIOD = 0.004  # one Vehicle.step call per control period [s]
 EVERY = 10  # t, state, rotor speeds, Δ and wind are kept every EVERY calls (flags at every call)
+#: Per recorded array, the absolute tolerance against the golden file (see the module doc).
+ATOL = {"state": 1e-4, "rotor_speeds": 1e-4, "disturbance": 1e-4, "wind": 1e-3}
 WINDY = dict(disturbance="thesis", wind_speed=4.0, wind_dir_deg=30.0, turbulence="moderate", gusts=True)
 
 
@@ -109,7 +118,7 @@ def test_kernel_reproduces_the_golden_trajectories(name):
     assert np.array_equal(now["saturated"], golden[f"{name}/saturated"])
     assert np.allclose(now["t"], golden[f"{name}/t"], rtol=0, atol=1e-12)
     for key in ("state", "rotor_speeds", "disturbance", "wind"):
-        assert np.allclose(now[key], golden[f"{name}/{key}"], rtol=1e-9, atol=1e-9), key
+        assert np.allclose(now[key], golden[f"{name}/{key}"], rtol=1e-9, atol=ATOL[key]), key
 
 
 def test_golden_scenarios_exercise_ground_saturation_and_wind():
