@@ -491,9 +491,21 @@ def header_text(summary: dict[str, Any]) -> str:
             f"Scoring: {h['scoring']}. Statistics: {h['statistics']['method']}, "
             f"{round(100 * h['statistics']['confidence'])} %; {h['statistics']['tie_rule']}.",
             f"Network weights flown (SHA-256): {weights}.",
+            *_analysis_text(h),
             *_resumed_text(h),
         ]
     )
+
+
+def _analysis_text(h: dict[str, Any]) -> list[str]:
+    a = h.get("analysis")
+    if not a or not a.get("commit"):
+        return []
+    return [
+        f"Analysed (paired comparisons, fronts, claims, from the per-seed figures) at commit "
+        f"`{a['commit'][:12]}{' (with uncommitted changes)' if a.get('dirty') else ''}`, "
+        f"{a['date_utc']} UTC (`quadlink compare --render`)."
+    ]
 
 
 def _resumed_text(h: dict[str, Any]) -> list[str]:
@@ -677,7 +689,11 @@ def reanalyse(summary: dict[str, Any]) -> dict[str, Any]:
     stats.update(ci=ci, tie_rule=TIE_RULE)
     suite.analyse(summary)
     p = provenance()
-    summary["header"]["analysis"] = {"commit": p["git"]["commit"], "date_utc": p["date_utc"]}
+    summary["header"]["analysis"] = {
+        "commit": p["git"]["commit"],
+        "dirty": p["git"].get("dirty"),
+        "date_utc": p["date_utc"],
+    }
     return json_safe(summary)
 
 

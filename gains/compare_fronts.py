@@ -185,8 +185,9 @@ class Segment:
     IAE_best/IAE_runner_up, the paired estimate over seeds as in :class:`GridComparison` (so the
     mean fronts can rank ``best`` first while the paired estimate is above 1); verdict: one for
     the segment's points (:func:`_merge_verdicts`: "lower" if every interval lies below 0, "tie",
-    "higher", "mixed", "untested", "n/a"); ci_lo, ci_hi: the widest interval (as ratios) over the
-    points, which holds every printed estimate.
+    "higher", "mixed", "partly lower", "partly higher", "untested", "n/a"); ci_lo, ci_hi: the
+    widest interval (as ratios) over the points, which holds every printed estimate of a point
+    with an interval.
     """
 
     lo: float
@@ -201,15 +202,18 @@ class Segment:
 
 
 def _merge_verdicts(verdicts: set[str]) -> str:
-    """One verdict for a segment: "lower" only if every point is significantly lower; "tie" if any
-    point is a tie; "higher" if the seeds' own fronts put the mean fronts' best significantly above
-    the runner-up (at some points, "mixed" when others are lower); then "untested", "n/a"."""
-    if verdicts == {"lower"}:
-        return "lower"
+    """One verdict for a segment's points: "lower" if every point is significantly lower;
+    "mixed" if some are lower and some higher; "partly lower" / "partly higher" if some are lower
+    (higher) and the rest ties or untested; "higher" if every point is higher; then "tie",
+    "untested", "n/a"."""
+    lower, higher = "lower" in verdicts, "higher" in verdicts
+    if lower and higher:
+        return "mixed"
+    for word, present in (("lower", lower), ("higher", higher)):
+        if present:
+            return word if verdicts == {word} else f"partly {word}"
     if "tie" in verdicts:
         return "tie"
-    if "higher" in verdicts:
-        return "mixed" if "lower" in verdicts else "higher"
     return "untested" if "untested" in verdicts else "n/a"
 
 
@@ -259,7 +263,10 @@ def lowest_segments(
         part = rows[i : j + 1]
         verdicts = {r[4] for r in part}
         v = _merge_verdicts(verdicts)
-        ratios = [r[3] for r in part if math.isfinite(r[3])]
+        # the printed range: estimates of the points with an interval, when there are any (so
+        # every one lies inside the printed envelope), else of all the points
+        tested = [r[3] for r in part if math.isfinite(r[3]) and math.isfinite(r[5])]
+        ratios = tested or [r[3] for r in part if math.isfinite(r[3])]
         cis_lo = [r[5] for r in part if math.isfinite(r[5])]
         cis_hi = [r[6] for r in part if math.isfinite(r[6])]
         segs.append(

@@ -181,7 +181,10 @@ def families_in(sc: dict[str, Any]) -> list[str]:
 
 
 def combine(g: GridComparison | None) -> str:
-    """One verdict for "a's front below b's" from the grid points' verdicts."""
+    """One verdict for "a's front below b's" from the grid points' verdicts: "lower" (at every
+    compared cost), "crossing" (lower at some, higher at others), "partly lower" (lower at some,
+    a tie or untested at the rest), "higher" (higher at some, lower at none), "tie", "untested",
+    "n/a"."""
     if g is None:
         return "n/a"
     vs = set(g.verdicts)
@@ -189,6 +192,8 @@ def combine(g: GridComparison | None) -> str:
         return "lower"
     if "lower" in vs and "higher" in vs:
         return "crossing"
+    if "lower" in vs:
+        return "partly lower"
     if "higher" in vs:
         return "higher"
     if "tie" in vs:
@@ -318,10 +323,12 @@ SEGMENT_WORDS = {
     "tie": "a tie",
     "higher": "higher on the seeds' own fronts: first only on the seed-averaged ones",
     "mixed": "lower at some costs and higher at others on the seeds' own fronts",
+    "partly lower": "significantly lower at some of its costs, a tie at the rest",
+    "partly higher": "higher on the seeds' own fronts at some of its costs, a tie at the rest",
     "untested": "untested (1 seed)",
 }
 #: Segment verdicts that come with an interval.
-TESTED = ("lower", "tie", "higher", "mixed")
+TESTED = ("lower", "tie", "higher", "mixed", "partly lower", "partly higher")
 
 
 def dominance_text(summary: dict[str, Any], view: str = "mu=zero") -> str:
@@ -347,7 +354,10 @@ def dominance_text(summary: dict[str, Any], view: str = "mu=zero") -> str:
                 ci = _interval(s["ci_lo"], s["ci_hi"]) if s["verdict"] in TESTED else ""
                 if not summary["scenarios"].get(name, {}).get("stochastic", True):
                     ci = ""  # every seed flies the same run: one exact pair, no interval
-                    how = {"lower": "lower, exact", "tie": "a tie (< 1 %), exact"}.get(s["verdict"], how)
+                    how = {"lower": "lower, exact", "tie": "a tie (< 1 %), exact"}.get(
+                        s["verdict"],
+                        how.replace("significantly ", "").replace(" on the seeds' own fronts", ""),
+                    )
                 other = _label(s["runner_up"])
                 words.append(f"{_label(s['best'])} lowest at {span} ({ratio}× {other}'s IAE{ci}: {how})")
             parts.append(f"at equal {cost}: " + "; ".join(words))
@@ -383,40 +393,54 @@ def vs_smc_table(summary: dict[str, Any], view: str = "mu=zero", cost: str = "ch
 _MARK = {"lower": "L", "higher": "H", "tie": "t", "untested": "u", "n/a": "-"}
 
 
+def _lower_runs(g: dict[str, Any]) -> list[tuple[list[float], list[float]]]:
+    """(costs, ratios) of each run of consecutive grid points where a front comparison is "lower"."""
+    runs: list[tuple[list[float], list[float]]] = []
+    prev = False
+    for c, r, v in zip(g["cost"], g["ratio"], g["verdict"], strict=True):
+        low = v == "lower" and c is not None and r is not None
+        if low and not prev:
+            runs.append(([], []))
+        if low:
+            runs[-1][0].append(c)
+            runs[-1][1].append(r)
+        prev = low
+    return runs
+
+
 def crossings_table(summary: dict[str, Any], view: str = "mu=zero") -> str:
-    """Every ``crossing`` of a family's front with SMC's: the verdict at each compared cost and
-    where, and by how much, the family's front is below SMC's."""
+    """Every front that is below SMC's at some compared costs and not at all (``crossing``,
+    ``partly lower``): the verdict at each compared cost and where, and by how much, it is below."""
     rows = []
     for name, by_view in summary.get("fronts", {}).items():
         for cost in COSTS:
             for f, g in by_view[view][cost]["vs_smc"].items():
-                if g["verdict_overall"] != "crossing":
+                if g["verdict_overall"] not in ("crossing", "partly lower"):
                     continue
-                low = [
-                    (c, r)
-                    for c, r, v in zip(g["cost"], g["ratio"], g["verdict"], strict=True)
-                    if v == "lower" and c is not None and r is not None
-                ]
+                runs = _lower_runs(g)
                 marks = "".join(_MARK.get(v, "?") for v in g["verdict"])
                 rows.append(
                     [
                         name,
                         _label(f),
                         cost,
+                        g["verdict_overall"],
                         f"`{marks}`",
-                        f"{_range(min(c for c, _ in low), max(c for c, _ in low))}× SMC's" if low else "—",
-                        f"{_range(min(r for _, r in low), max(r for _, r in low))}×" if low else "—",
+                        "; ".join(f"{_range(min(c), max(c))}×" for c, _ in runs) or "—",
+                        "; ".join(f"{_range(min(r), max(r))}×" for _, r in runs) or "—",
                     ]
                 )
     if not rows:
-        return "(no crossing fronts)"
+        return "(no front below SMC's at any compared cost)"
     note = (
         "Per compared cost, cheapest first (the grid over the fronts' overlap): L = the family's "
-        "front significantly below SMC's, H = above, t = a tie, u = untested. The last two columns: "
-        "the costs (relative to SMC's level 1) where it is below, and its IAE there as a ratio to "
-        "SMC's (the paired estimate)."
+        "front below SMC's (significantly over seeds; exact in the deterministic scenarios nominal, "
+        "mass and inertia), H = above, t = a tie, u = untested. The last two columns: the costs "
+        "(relative to SMC's level 1) where it is below, one range per stretch of L, and its IAE "
+        "there as a ratio to SMC's (the paired estimate)."
     )
-    head = ["Scenario", "Family", "at equal", "verdict per cost", "below SMC's front at", "IAE/SMC there"]
+    head = ["Scenario", "Family", "at equal", "overall", "verdict per cost", "below SMC's front at"]
+    head += ["IAE/SMC there"]
     return md_table(head, rows) + "\n\n" + note
 
 

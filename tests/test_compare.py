@@ -159,6 +159,25 @@ def test_printed_ratio_is_the_paired_estimate_inside_its_interval():
     assert segs[0].ratio_min == pytest.approx(1.2)
 
 
+def test_verdicts_over_a_cost_range_say_which_way_they_go():
+    from gains.compare_fronts import GridComparison, _merge_verdicts
+
+    def overall(*vs: str) -> str:
+        n = np.full(len(vs), np.nan)
+        return compare_frontsuite.combine(GridComparison("a", "b", n, n, n, n, n, n, vs))
+
+    # below at some costs and never above is not a tie (the noise scenario's online RBF)
+    assert overall("lower", "lower", "tie") == "partly lower"
+    assert overall("lower", "higher", "tie") == "crossing" and overall("higher", "tie") == "higher"
+    assert overall("tie", "untested") == "tie" and overall("lower") == "lower"
+    assert _merge_verdicts({"lower", "tie"}) == "partly lower" and _merge_verdicts({"higher"}) == "higher"
+    assert _merge_verdicts({"lower", "higher", "tie"}) == "mixed"
+    assert _merge_verdicts({"higher", "untested"}) == "partly higher"
+    assert _merge_verdicts({"lower", "untested"}) == "partly lower"
+    # a partly-lower comparison leaves a claim open, never holding
+    assert claim_verdict(["lower", "partly lower"]) == OPEN
+
+
 def test_crossing_fronts_and_lowest_segments():
     # A is better at low cost, B at high cost: two segments, and "A below B" is a crossing
     a = [Point(1, 10), Point(10, 5), Point(100, 4)]
@@ -183,7 +202,7 @@ def test_crossing_fronts_and_lowest_segments():
     assert marks[0] == "L" and marks[-1] == "H" and len(marks) == len(g.cost)
     below = [r for r, v in zip(g.ratio, g.verdicts, strict=True) if v == "lower"]
     assert f"{max(below):.3g}×" in row and all(r < 1 for r in below)
-    assert compare_frontsuite.crossings_table({"fronts": {}}) == "(no crossing fronts)"
+    assert compare_frontsuite.crossings_table({"fronts": {}}) == "(no front below SMC's at any compared cost)"
     segs = lowest_segments({"a": a, "b": b}, {"a": sa, "b": sb})
     assert [s.best for s in segs] == ["a", "b"]
     assert (

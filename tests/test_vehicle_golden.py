@@ -10,8 +10,9 @@ not change a result.  On the CPU they were recorded on they agree to round-off. 
 for the host CPU, and on another one (an AMD EPYC host against the Intel Xeon one) a last-bit
 difference in ``windy_lag`` (first seen 6.9 s into the flight) grows in the closed loop to
 ≈ 1e-5 (state, rotor speeds, Δ) and ≈ 1e-4 (wind) by the end of its 12 s, while the other
-scenarios stay identical.  The tolerances (``ATOL``) pass that and still fail on a 0.1 % change
-of the mass, which moves every scenario's state by ≈ 1e-3 and its rotor speeds by ≈ 0.2 rad/s.
+scenarios stay identical.  Its tolerances (``ATOL``) pass that and still fail on a 0.1 % change
+of the mass, which moves every scenario's state by ≈ 1e-3 and its rotor speeds by ≈ 0.2 rad/s
+(a test below); the other scenarios keep round-off tolerances.
 
 The scenarios cover every part of the kernel — lumped Δ, mean wind, Dryden turbulence, gusts,
 motor lag, rotor saturation, ideal actuators, lift-off and gentle landings (touchdown below
@@ -22,6 +23,7 @@ longer levelled; see tests/test_vehicle_dynamics.py).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 from pathlib import Path
@@ -35,8 +37,24 @@ from sim_vehicle.params import SimConfig, VehicleParams
 GOLDEN = Path(__file__).parent / "data" / "vehicle_golden.npz"
 PERIOD = 0.004  # one Vehicle.step call per control period [s]
 EVERY = 10  # t, state, rotor speeds, Δ and wind are kept every EVERY calls (flags at every call)
-#: Per recorded array, the absolute tolerance against the golden file (see the module doc).
+#: Per recorded array, the absolute tolerance against the golden file of the scenarios whose
+#: last-bit differences between CPUs grow in closed loop (see the module doc); the others: 1e-9.
 ATOL = {"state": 1e-4, "rotor_speeds": 1e-4, "disturbance": 1e-4, "wind": 1e-3}
+CPU_SENSITIVE = frozenset({"windy_lag"})
+
+
+def _matches(name: str, now: dict[str, np.ndarray], golden: np.lib.npyio.NpzFile) -> list[str]:
+    """The recorded arrays of ``now`` that differ from the golden file beyond their tolerance."""
+    bad = [k for k in ("landed", "saturated") if not np.array_equal(now[k], golden[f"{name}/{k}"])]
+    if not np.allclose(now["t"], golden[f"{name}/t"], rtol=0, atol=1e-12):
+        bad.append("t")
+    for key in ("state", "rotor_speeds", "disturbance", "wind"):
+        atol = ATOL[key] if name in CPU_SENSITIVE else 1e-9
+        if not np.allclose(now[key], golden[f"{name}/{key}"], rtol=1e-9, atol=atol):
+            bad.append(key)
+    return bad
+
+
 WINDY = dict(disturbance="thesis", wind_speed=4.0, wind_dir_deg=30.0, turbulence="moderate", gusts=True)
 
 
@@ -81,10 +99,12 @@ def _scenarios() -> dict[str, tuple[VehicleParams, SimConfig, list[tuple[float, 
     }
 
 
-def fly(name: str) -> dict[str, np.ndarray]:
+def fly(name: str, mass_scale: float = 1.0) -> dict[str, np.ndarray]:
     """Fly scenario ``name``: landed and saturated after every call; t, state, rotor speeds, Δ and
-    wind after every EVERY-th call (a small file; a difference anywhere propagates to the samples)."""
+    wind after every EVERY-th call (a small file; a difference anywhere propagates to the samples).
+    ``mass_scale`` perturbs the vehicle's mass (the test that the tolerances still see a change)."""
     params, config, legs = _scenarios()[name]
+    params = dataclasses.replace(params, mass=params.mass * mass_scale)
     v = Vehicle(params, config)
     keys = ("t", "state", "rotor_speeds", "disturbance", "wind", "landed", "saturated")
     rows: dict[str, list] = {k: [] for k in keys}
@@ -112,13 +132,14 @@ def record(path: Path = GOLDEN) -> None:
 
 @pytest.mark.parametrize("name", sorted(_scenarios()))
 def test_kernel_reproduces_the_golden_trajectories(name):
-    golden = np.load(GOLDEN)
-    now = fly(name)
-    assert np.array_equal(now["landed"], golden[f"{name}/landed"])
-    assert np.array_equal(now["saturated"], golden[f"{name}/saturated"])
-    assert np.allclose(now["t"], golden[f"{name}/t"], rtol=0, atol=1e-12)
-    for key in ("state", "rotor_speeds", "disturbance", "wind"):
-        assert np.allclose(now[key], golden[f"{name}/{key}"], rtol=1e-9, atol=ATOL[key]), key
+    assert _matches(name, fly(name), np.load(GOLDEN)) == []
+
+
+@pytest.mark.parametrize("name", sorted(_scenarios()))
+def test_the_tolerances_still_see_a_small_change_of_the_physics(name):
+    """A 0.1 % heavier vehicle fails the comparison in every scenario (the state and rotor speeds)."""
+    bad = _matches(name, fly(name, mass_scale=1.001), np.load(GOLDEN))
+    assert {"state", "rotor_speeds"} <= set(bad)
 
 
 def test_golden_scenarios_exercise_ground_saturation_and_wind():
