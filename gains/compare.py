@@ -677,10 +677,11 @@ def quick_check(summary: dict[str, Any], specs: list[RunSpec], files: list[Path]
 # ----------------------------------------------------------------------------------- main
 
 
-def reanalyse(summary: dict[str, Any]) -> dict[str, Any]:
+def reanalyse(summary: dict[str, Any], prov: dict[str, Any] | None = None) -> dict[str, Any]:
     """Paired comparisons, fronts and claims computed again from the per-seed figures of a summary
     (what the runs measured), with this checkout's analysis and tie rule; the header records which
-    commit analysed it."""
+    commit analysed it (``prov``: the provenance taken before any output was written; default:
+    now)."""
     suite = thesis if summary["header"]["suite"] == "thesis" else fronts
     summary = json_safe(summary)
     stats = summary["header"]["statistics"]
@@ -688,7 +689,7 @@ def reanalyse(summary: dict[str, Any]) -> dict[str, Any]:
     recompare(summary["scenarios"], ci)
     stats.update(ci=ci, tie_rule=TIE_RULE)
     suite.analyse(summary)
-    p = provenance()
+    p = prov or provenance()
     summary["header"]["analysis"] = {
         "commit": p["git"]["commit"],
         "dirty": p["git"].get("dirty"),
@@ -707,14 +708,16 @@ def _render(args: argparse.Namespace) -> int:
             print(f"quadlink compare: error: cannot read {p}: {exc}", file=sys.stderr)
             return 2
     blocks: dict[str, str] = {}
+    prov = provenance()  # of the checkout that analyses, before this render rewrites its outputs
+    by_suite: dict[str, dict[str, Any]] = {}
     for d, s in summaries:
         if s.get("header", {}).get("schema") != SCHEMA:
             print(f"quadlink compare: error: {d}/summary.json is not a {SCHEMA} summary", file=sys.stderr)
             return 2
-        s = reanalyse(s)
+        s = reanalyse(s, prov)
         write_outputs(s, d, None, plots=not args.no_plots and s["header"]["suite"] == "fronts")
         blocks.update(render_blocks(s))
-    by_suite = {s["header"]["suite"]: s for _, s in summaries}
+        by_suite[s["header"]["suite"]] = s  # the cross-suite block reads the fresh analyses
     if set(SUITES) <= set(by_suite):
         blocks["claims-both"] = both_claims(by_suite["thesis"], by_suite["fronts"])
     return _update_page(args, blocks)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import copy
 import json
 import math
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -717,6 +718,16 @@ def test_render_of_both_suites_says_where_each_claim_holds(thesis_run, fronts_ru
     )
     assert text.count("\n| ") == 1 + len(CLAIMS)  # the header and one row per claim
     assert "| not checkable |" in text  # the networks were not flown: nothing is said about their claims
+    # the cross-suite block reads the claims as this render analyses them, not as the files on disk
+    # last stored them: a summary whose stored claims are gone renders the same block
+    stale = tmp_path / "fronts"
+    shutil.copytree(fronts_run[1], stale)
+    s = json.loads((stale / "summary.json").read_text())
+    s["claims"] = []
+    (stale / "summary.json").write_text(json.dumps(s))
+    page.write_text("<!-- generated:claims-both -->\n<!-- /generated:claims-both -->\n")
+    assert compare.main(["--render", str(thesis_run[1]), str(stale), "--page", str(page), "--no-plots"]) == 0
+    assert page.read_text() == text
 
 
 def _without_wall(obj):
