@@ -491,6 +491,10 @@ def test_rc_take_over_to_a_hold_mode_ends_the_flight(tmp_path):
             res = fly_quiet(
                 config(v.url, tmp_path, lockstep=False, autopilot="px4", output="attitude", duration=8.0)
             )
+            # the answer to the pilot can reach the watcher's thread after quadlink saw the new mode
+            w.wait(
+                lambda m: m.get_type() == "COMMAND_ACK" and m.command == SET_MODE, 10, "the mode switch's ack"
+            )
             acks = [m.result for m in w.messages("COMMAND_ACK") if m.command == SET_MODE]
         finally:
             th.join(10)
