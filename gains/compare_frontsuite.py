@@ -202,11 +202,22 @@ def combine(g: GridComparison | None) -> str:
 
 
 def front_comparison(
-    sc: dict[str, Any], a: str, b: str, view: str, figure: str = "tracking", cost: str = "chattering"
+    sc: dict[str, Any],
+    a: str,
+    b: str,
+    view: str,
+    figure: str = "tracking",
+    cost: str = "chattering",
+    method: str = "t",
 ) -> GridComparison | None:
     ma, sa, _ = family_points(sc, a, view, figure, cost)
     mb, sb, _ = family_points(sc, b, view, figure, cost)
-    return compare_fronts(a, b, ma, mb, sa, sb, stochastic=sc["stochastic"])
+    return compare_fronts(a, b, ma, mb, sa, sb, stochastic=sc["stochastic"], method=method)
+
+
+def ci_method(summary: dict[str, Any]) -> str:
+    """The interval method a summary was made with (``--ci``: "t" or "bootstrap")."""
+    return str(summary["header"].get("statistics", {}).get("ci") or "t")
 
 
 def views_of(summary: dict[str, Any]) -> list[str]:
@@ -220,6 +231,7 @@ def analyse(summary: dict[str, Any]) -> None:
     """Add ``summary["fronts"]`` (per scenario, view and cost: each family's front, its comparison
     with SMC's, the lowest front per cost range) and ``summary["claims"]`` (the thesis's claims
     decided on the fronts, per scenario and view)."""
+    method = ci_method(summary)
     fronts: dict[str, Any] = {}
     for name, sc in summary["scenarios"].items():
         fams = families_in(sc)
@@ -248,6 +260,7 @@ def analyse(summary: dict[str, Any]) -> None:
                             pts[f][1],
                             pts[REFERENCE_FAMILY][1],
                             stochastic=sc["stochastic"],
+                            method=method,
                         )
                         if g is not None:
                             entry["vs_smc"][f] = {**g.summary(), "verdict_overall": combine(g)}
@@ -255,6 +268,7 @@ def analyse(summary: dict[str, Any]) -> None:
                     {f: p[0] for f, p in pts.items()},
                     {f: p[1] for f, p in pts.items()},
                     stochastic=sc["stochastic"],
+                    method=method,
                 )
                 entry["lowest"] = [s.__dict__ for s in segs]
                 by_cost[cost] = entry
@@ -270,8 +284,8 @@ def analyse(summary: dict[str, Any]) -> None:
 
                 def cmp(a: str, b: str, fig: str, sc: dict[str, Any] = sc, view: str = view) -> str:
                     if fig in COSTS:  # "less effort / chattering at equal tracking"
-                        return combine(front_comparison(sc, a, b, view, "tracking", fig))
-                    return combine(front_comparison(sc, a, b, view, fig, "chattering"))
+                        return combine(front_comparison(sc, a, b, view, "tracking", fig, method))
+                    return combine(front_comparison(sc, a, b, view, fig, "chattering", method))
 
                 verdict, counts = decide(cl, cmp)
                 per_sc[name] = {"verdict": verdict, "counts": counts}

@@ -58,6 +58,7 @@ def _vid(controller: str, tag: str) -> str:
 def analyse(summary: dict[str, Any]) -> None:
     """Add ``summary["claims"]``: per claim and timing, the verdict and its comparisons' verdicts."""
     sc = summary["scenarios"].get(SCENARIO)
+    method = str(summary["header"].get("statistics", {}).get("ci") or "t")  # --ci
     claims = []
     for cl in CLAIMS:
         row: dict[str, Any] = {**cl.header(), "timings": {}}
@@ -71,7 +72,7 @@ def analyse(summary: dict[str, Any]) -> None:
                 ea, eb = var.get(_vid(a, tag)), var.get(_vid(b, tag))
                 if ea is None or eb is None:
                     return "n/a"
-                return paired_entries(ea, eb, fig, sc["stochastic"]).verdict
+                return paired_entries(ea, eb, fig, sc["stochastic"], method).verdict
 
             verdict, counts = decide(cl, compare)
             row["timings"][tag] = {"verdict": verdict, "counts": counts}

@@ -457,6 +457,29 @@ def test_render_applies_the_current_tie_rule_to_the_measured_figures(thesis_run)
     assert out["header"]["statistics"]["tie_rule"] == TIE_RULE
 
 
+def test_the_interval_method_reaches_every_comparison(fronts_run):
+    """``--ci bootstrap`` is the method of the fronts' grids and segments as well as of the paired
+    comparisons with SMC: a re-analysis with the other method changes their intervals."""
+    s = json.loads((fronts_run[1] / "summary.json").read_text())
+
+    def intervals(ci: str) -> tuple[list, list, list]:
+        t = copy.deepcopy(s)
+        t["header"]["statistics"]["ci"] = ci
+        out = compare.reanalyse(t)
+        by_cost = out["fronts"]["lumped"]["mu=zero"]["chattering"]
+        grid = [g["ci95_ratio"] for g in by_cost["vs_smc"].values()]
+        segs = [(x["ci_lo"], x["ci_hi"]) for x in by_cost["lowest"]]
+        pairs = [
+            e["vs_smc"]["tracking"] for e in out["scenarios"]["lumped"]["variants"].values() if "vs_smc" in e
+        ]
+        return grid, segs, [(p["ci95_ratio"], p["method"]) for p in pairs]
+
+    t_grid, t_segs, t_pairs = intervals("t")
+    b_grid, b_segs, b_pairs = intervals("bootstrap")
+    assert t_grid != b_grid and t_pairs != b_pairs
+    assert t_segs != b_segs or all(lo is None for lo, _ in t_segs)
+
+
 def test_thesis_quick_end_to_end(thesis_run):
     s, out = thesis_run
     sc = s["scenarios"][compare_thesis.SCENARIO]
