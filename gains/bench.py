@@ -765,7 +765,11 @@ def why_missed(report: dict[str, Any], rows: list[Row]) -> list[str]:
             f"({phys / steps * 1e6:.0f} µs per control step: {round(1 / CONTROL_RATE / 1e-4)} RK4 steps of "
             f"1e-4 s), which leaves {left:.0f} µs per control step of the {target:g} s {who} "
             f"target for the controller, the reference, the record and the port together"
-            + (f"; the SMC controller step alone measures {smc:.0f} µs." if smc and smc == smc else ".")
+            + (
+                f"; the SMC controller step alone measures {smc:.0f} µs."
+                if smc and math.isfinite(smc)
+                else "."
+            )
         )
     if (
         "controllers" in missed
@@ -781,7 +785,7 @@ def why_missed(report: dict[str, Any], rows: list[Row]) -> list[str]:
             f"whole NN controller step, which leaves {max(left, 0.0):.0f} µs for the cascade's laws"
             + (
                 f"; those alone (the SMC step, no network) measure {smc:.0f} µs."
-                if smc and smc == smc
+                if smc and math.isfinite(smc)
                 else "."
             )
         )

@@ -36,12 +36,13 @@ import os
 import shlex
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
 from gains import compare_frontsuite as fronts
 from gains import compare_thesis as thesis
-from gains.compare_analysis import md_table, recompare, summarize
+from gains.compare_analysis import ci_method, md_table, recompare, summarize
 from gains.compare_claims import CLAIMS, FAILS, HOLDS, NA
 from gains.compare_provenance import provenance
 from gains.compare_stats import CONFIDENCE, METHODS, TIE_RULE
@@ -684,10 +685,9 @@ def reanalyse(summary: dict[str, Any], prov: dict[str, Any] | None = None) -> di
     now)."""
     suite = thesis if summary["header"]["suite"] == "thesis" else fronts
     summary = json_safe(summary)
-    stats = summary["header"]["statistics"]
-    ci = stats.get("ci") or ("t" if stats["method"].startswith("t-interval") else "bootstrap")
+    ci = ci_method(summary)
     recompare(summary["scenarios"], ci)
-    stats.update(ci=ci, tie_rule=TIE_RULE)
+    summary["header"]["statistics"].update(ci=ci, tie_rule=TIE_RULE)
     suite.analyse(summary)
     p = prov or provenance()
     summary["header"]["analysis"] = {
@@ -744,19 +744,17 @@ def _resumed(
     ``weights`` ({index: result}), how many each commit flew ({commit: runs}) and how many each
     host CPU flew ({cpu: runs}; "unknown" for runs kept before the cache recorded it)."""
     done: dict[int, RunResult] = {}
-    commits: dict[str, int] = {}
-    cpus: dict[str, int] = {}
-    if not directory.is_dir():
-        return done, commits, cpus
-    cache = RunCache(directory, weights=weights)
-    for i, spec in enumerate(specs):
-        hit = cache.load(spec)
-        if hit is not None:
-            done[i] = hit[0]
-            who, cpu = hit[1] or "unknown", hit[2] or "unknown"
-            commits[who] = commits.get(who, 0) + 1
-            cpus[cpu] = cpus.get(cpu, 0) + 1
-    return done, commits, cpus
+    commits: Counter[str] = Counter()
+    cpus: Counter[str] = Counter()
+    if directory.is_dir():
+        cache = RunCache(directory, weights=weights)
+        for i, spec in enumerate(specs):
+            hit = cache.load(spec)
+            if hit is not None:
+                done[i] = hit[0]
+                commits[hit[1] or "unknown"] += 1
+                cpus[hit[2] or "unknown"] += 1
+    return done, dict(commits), dict(cpus)
 
 
 def main(argv: list[str] | None = None) -> int:

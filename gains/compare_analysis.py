@@ -210,6 +210,15 @@ def vs_reference(
     return {"reference": ref_id, **{k: paired_entries(a, b, k, stochastic, method).to_json() for k in keys}}
 
 
+def ci_method(summary: dict[str, Any]) -> str:
+    """The interval method (``--ci``: "t" or "bootstrap") a summary's paired comparisons use: its
+    header's ``statistics.ci``, or for a summary written before that key, read off the method text."""
+    stats = summary["header"].get("statistics", {})
+    if stats.get("ci"):
+        return str(stats["ci"])
+    return "t" if str(stats.get("method", "t-interval")).startswith("t-interval") else "bootstrap"
+
+
 def recompare(scenarios: dict[str, Any], method: str) -> None:
     """Every variant's ``vs_smc`` of a summary's ``scenarios`` computed again (same reference, same
     figures) with this checkout's statistics: a re-render applies the current tie rule to the

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from gains.compare_analysis import AXES, fmt, fmt_paired, md_table
+from gains.compare_analysis import AXES, ci_method, fmt, fmt_paired, md_table
 from gains.compare_claims import CLAIMS, FAILS, HOLDS, LABELS, NA, OPEN, decide
 from gains.compare_fronts import GridComparison, Point, compare_fronts, lowest_segments, pareto_front
 from gains.compare_stats import PairedResult
@@ -215,11 +215,6 @@ def front_comparison(
     return compare_fronts(a, b, ma, mb, sa, sb, stochastic=sc["stochastic"], method=method)
 
 
-def ci_method(summary: dict[str, Any]) -> str:
-    """The interval method a summary was made with (``--ci``: "t" or "bootstrap")."""
-    return str(summary["header"].get("statistics", {}).get("ci") or "t")
-
-
 def views_of(summary: dict[str, Any]) -> list[str]:
     """The μ views the flown μ choices allow (the asymmetric one needs both)."""
     mus = summary["header"]["settings"].get("mu", list(MU_CHOICES))
@@ -341,6 +336,14 @@ SEGMENT_WORDS = {
     "partly higher": "higher on the seeds' own fronts at some of its costs, a tie at the rest",
     "untested": "untested (1 seed)",
 }
+#: The same for a deterministic scenario (one exact pair per cost: the seeds' fronts are the
+#: seed-averaged ones, so "higher", "mixed" and "partly higher" cannot occur).
+EXACT_WORDS = {
+    **SEGMENT_WORDS,
+    "lower": "lower, exact",
+    "tie": "a tie (< 1 %), exact",
+    "partly lower": "lower at some of its costs, a tie at the rest",
+}
 #: Segment verdicts that come with an interval.
 TESTED = ("lower", "tie", "higher", "mixed", "partly lower", "partly higher")
 
@@ -364,14 +367,12 @@ def dominance_text(summary: dict[str, Any], view: str = "mu=zero") -> str:
                     continue
                 r_lo, r_hi = s["ratio_min"], s["ratio_max"]
                 ratio = _range(r_lo, r_hi)
-                how = SEGMENT_WORDS.get(s["verdict"], s["verdict"])
                 ci = _interval(s["ci_lo"], s["ci_hi"]) if s["verdict"] in TESTED else ""
+                words_of = SEGMENT_WORDS
                 if not summary["scenarios"].get(name, {}).get("stochastic", True):
                     ci = ""  # every seed flies the same run: one exact pair, no interval
-                    how = {"lower": "lower, exact", "tie": "a tie (< 1 %), exact"}.get(
-                        s["verdict"],
-                        how.replace("significantly ", "").replace(" on the seeds' own fronts", ""),
-                    )
+                    words_of = EXACT_WORDS
+                how = words_of.get(s["verdict"], s["verdict"])
                 other = _label(s["runner_up"])
                 words.append(f"{_label(s['best'])} lowest at {span} ({ratio}× {other}'s IAE{ci}: {how})")
             parts.append(f"at equal {cost}: " + "; ".join(words))

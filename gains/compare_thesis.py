@@ -19,7 +19,16 @@ from typing import Any
 
 import numpy as np
 
-from gains.compare_analysis import AXES, INPUTS, fmt, fmt_paired, md_table, paired_entries, seed_values
+from gains.compare_analysis import (
+    AXES,
+    INPUTS,
+    ci_method,
+    fmt,
+    fmt_paired,
+    md_table,
+    paired_entries,
+    seed_values,
+)
 from gains.compare_claims import CLAIMS, LABELS, TABLE_METRICS, counts_text, decide, thesis_ratio
 from gains.compare_stats import PairedResult
 from gains.compare_variants import THESIS_CONTROLLERS, THESIS_TIMINGS, Variant, thesis_variants
@@ -58,7 +67,7 @@ def _vid(controller: str, tag: str) -> str:
 def analyse(summary: dict[str, Any]) -> None:
     """Add ``summary["claims"]``: per claim and timing, the verdict and its comparisons' verdicts."""
     sc = summary["scenarios"].get(SCENARIO)
-    method = str(summary["header"].get("statistics", {}).get("ci") or "t")  # --ci
+    method = ci_method(summary)
     claims = []
     for cl in CLAIMS:
         row: dict[str, Any] = {**cl.header(), "timings": {}}
