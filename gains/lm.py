@@ -95,10 +95,17 @@ def _unpack(theta: torch.Tensor, H: int) -> tuple[torch.Tensor, torch.Tensor, to
     )
 
 
+def _tanh_(z: torch.Tensor) -> torch.Tensor:
+    """tanh z = 2σ(2z) − 1, in place: the same function to 4e-16 absolute in float64, and torch's
+    float64 sigmoid kernel is vectorised where its tanh is not (about 3× faster on one thread; the
+    hidden layer is most of an LM epoch's elementwise work)."""
+    return torch.sigmoid(z.mul_(2.0), out=z).mul_(2.0).sub_(1.0)
+
+
 def _hidden(theta: torch.Tensor, x: torch.Tensor, H: int) -> tuple[torch.Tensor, torch.Tensor]:
     """x (C, m, 2) → (h (C, m, H), o (C, m))."""
     W1, b1, W2, b2 = _unpack(theta, H)
-    h = torch.tanh(torch.baddbmm(b1[:, None, :], x, W1.transpose(1, 2)))
+    h = _tanh_(torch.baddbmm(b1[:, None, :], x, W1.transpose(1, 2)))
     return h, torch.bmm(h, W2[..., None])[..., 0] + b2[:, None]
 
 
@@ -232,16 +239,18 @@ def train_lm_batched(
                 idx = torch.as_tensor(pending, dtype=torch.long)
                 mus = torch.as_tensor(mu[[active[r] for r in pending]], dtype=f64)
                 step = -torch.linalg.solve(JtJ[idx] + mus[:, None, None] * eye, Jte[idx])  # Eq. 5.26
-                trial = theta.clone()
-                trial[idx] = theta[idx] + step
-                sse2 = _sse(trial, xa, ya, H, cfg.chunk)  # rows not pending: unchanged θ
+                trial = theta[idx] + step
+                # E of the pending networks only (the others' θ did not change)
+                whole = len(pending) == len(active)
+                xp, yp = (xa, ya) if whole else (xa.index_select(0, idx), ya.index_select(0, idx))
+                sse2 = _sse(trial, xp, yp, H, cfg.chunk)
                 still: list[int] = []
-                for r in pending:
+                for i, r in enumerate(pending):
                     c = active[r]
                     solves[c] += 1
-                    if sse2[r] < sse_now[r]:
-                        theta[r] = trial[r]
-                        sse_now[r] = sse2[r]
+                    if sse2[i] < sse_now[r]:
+                        theta[r] = trial[i]
+                        sse_now[r] = sse2[i]
                         accepted[r] = True
                         mu[c] *= cfg.mu_dec
                     else:
