@@ -60,6 +60,7 @@ from gains.compare_variants import (
     fronts_variants,
     weight_set_of,
     weights_file,
+    weights_key,
 )
 from gains.scenarios import SCENARIO_NAMES, SCENARIOS, get_scenarios
 from gains.sweep import RunCache, RunResult, RunSpec, kept_runs, make_executor, run_one, run_sweep
@@ -376,17 +377,12 @@ def plan_line(
 
 def weights_used(specs: list[RunSpec]) -> dict[str, str]:
     """{weight set/method: first 12 hex digits of the file's SHA-256} of the networks flown."""
-    from quadlink.control.networks import CONTROLLERS
-
     out = {}
     for v in {s.variant for s in specs}:
-        method = CONTROLLERS.get(v.controller)
-        if method is None:
-            continue
-        wset = weight_set_of(v)
-        f = weights_file(wset, method)
-        if f is not None:
-            out[f"{wset}/{method}.npz"] = hashlib.sha256(f.read_bytes()).hexdigest()[:12]
+        key = weights_key(v)
+        f = None if key is None else weights_file(*key.removesuffix(".npz").split("/"))
+        if key is not None and f is not None:
+            out[key] = hashlib.sha256(f.read_bytes()).hexdigest()[:12]
     return dict(sorted(out.items()))
 
 

@@ -287,6 +287,15 @@ def weight_set_of(v: Variant, rate: float = 250.0) -> str:
     return str(variant_params(v, rate).networks.weights)
 
 
+def weights_key(v: Variant) -> str | None:
+    """``"<set>/<method>.npz"``: the network file ``v`` flies, or None for a law without one (SMC,
+    ASMC, STSMC, SE(3): its flights do not depend on any weights)."""
+    from quadlink.control.networks import CONTROLLERS
+
+    method = CONTROLLERS.get(v.controller)
+    return None if method is None else f"{weight_set_of(v)}/{method}.npz"
+
+
 def build(v: Variant, rate: float, model: Any = None) -> Any:
     """The controller of ``v`` for control at ``rate`` [Hz] with the nominal ``model`` (default
     Table 4.1).  Raises ValueError (one line) when it cannot be built (unknown controller,

@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from gains.compare_variants import Variant, build, variant_params
+from gains.compare_variants import Variant, build, variant_params, weights_key
 from gains.scenarios import SCENARIOS, Scenario, write_vehicle_file
 
 log = logging.getLogger(__name__)
@@ -415,12 +415,14 @@ class RunCache:
     ``directory`` (``--out DIR``/runs) holds ``<sha256 of the spec>.pkl`` files — the spec, its
     :class:`RunResult`, the commit that flew it (``+dirty`` with uncommitted changes), the host CPU
     (numba compiles for it: results are bit-identical per CPU, not across CPUs) and the SHA-256 of
-    the network weights then installed — written atomically (temporary file, then
-    rename) as each run finishes, and a ``.gitignore`` so the cache is never committed with the
-    results.  An entry whose weights differ from ``weights`` (retrained, another
-    ``QUADLINK_WEIGHTS_DIR``) is not reused.  A run that raised (``outcome.status == "error"``: a
-    port in use, a worker's exception) and a worker that died are not kept, so a resumed sweep
-    flies them again; a crashed or diverged flight is a result and is kept.  The files are pickles:
+    the network file its controller flies (none for a law without a network) — written atomically
+    (temporary file, then rename) as each run finishes, and a ``.gitignore`` so the cache is never
+    committed with the results.  An entry whose network file differs from the one in ``weights``
+    (retrained, another ``QUADLINK_WEIGHTS_DIR``) or is not recorded (an older cache) is not
+    reused; the runs of the laws without a network are, so a sweep resumed after retraining flies
+    only the network controllers again.  A run that raised (``outcome.status == "error"``: a port
+    in use, a worker's exception) and a worker that died are not kept, so a resumed sweep flies
+    them again; a crashed or diverged flight is a result and is kept.  The files are pickles:
     resume only from a directory you wrote.
     """
 
@@ -437,6 +439,7 @@ class RunCache:
         self.commit = commit
         self.cpu = cpu
         self.weights = dict(weights or {})
+        self._keys: dict[Variant, str | None] = {}
         self.dir.mkdir(parents=True, exist_ok=True)
         (self.dir / ".gitignore").write_text("*\n")
 
@@ -444,9 +447,16 @@ class RunCache:
     def key(spec: RunSpec) -> str:
         return hashlib.sha256(repr(spec).encode()).hexdigest()[:32]
 
+    def _weights_of(self, spec: RunSpec) -> dict[str, str]:
+        """{file: SHA} of the network ``spec`` flies, out of ``weights`` (empty without one)."""
+        if spec.variant not in self._keys:
+            self._keys[spec.variant] = weights_key(spec.variant)
+        key = self._keys[spec.variant]
+        return {key: self.weights[key]} if key in self.weights else {}
+
     def load(self, spec: RunSpec) -> tuple[RunResult, str | None, str | None] | None:
         """(result, commit that flew it, its host CPU) of ``spec``, or None (absent, unreadable,
-        another spec, or flown with other weights)."""
+        another spec, or flown with another version of its network file)."""
         try:
             with open(self.dir / (self.key(spec) + self.SUFFIX), "rb") as fh:
                 entry = pickle.load(fh)
@@ -462,7 +472,7 @@ class RunCache:
         ):
             return None
         flown = entry.get("weights") or {}
-        if any(flown.get(k, v) != v for k, v in self.weights.items()):
+        if any(flown.get(k) != v for k, v in self._weights_of(spec).items()):  # unrecorded: not trusted
             return None
         return entry["result"], entry.get("commit"), entry.get("cpu")
 
@@ -477,7 +487,7 @@ class RunCache:
             "result": result,
             "commit": self.commit,
             "cpu": self.cpu,
-            "weights": self.weights,
+            "weights": self._weights_of(result.spec),
         }
         with open(tmp, "wb") as fh:
             pickle.dump(entry, fh, protocol=4)

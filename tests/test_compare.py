@@ -796,7 +796,13 @@ def test_the_run_cache_reuses_only_what_it_can_trust(tmp_path):
     cache = RunCache(tmp_path, "abc", {"digital/lm.npz": "111"}, cpu="Some CPU")
     cache.store(RunResult(spec, True, outcome={"status": "complete"}))
     assert cache.load(spec)[1:] == ("abc", "Some CPU")
-    assert RunCache(tmp_path, weights={"digital/lm.npz": "222"}).load(spec) is None  # retrained weights
+    retrained = RunCache(tmp_path, weights={"digital/lm.npz": "222"})
+    assert retrained.load(spec)[0].ok  # SMC flies no network: retraining does not touch its runs
+    nn = RunSpec("lumped", Variant("almsmc", "almsmc", weights="digital"), 0, 1.0)
+    cache.store(RunResult(nn, True, outcome={"status": "complete"}))
+    assert cache.load(nn) is not None and retrained.load(nn) is None  # its network was retrained
+    RunCache(tmp_path, "abc").store(RunResult(nn, True, outcome={"status": "complete"}))
+    assert cache.load(nn) is None  # an entry that does not say which network flew is not trusted
     (tmp_path / (RunCache.key(spec) + RunCache.SUFFIX)).write_bytes(b"\x80\x09garbage")
     assert cache.load(spec) is None  # unreadable: flown again, no traceback
     other = RunSpec("lumped", SMC, 1, 1.0)
