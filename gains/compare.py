@@ -488,10 +488,29 @@ def header_text(summary: dict[str, Any]) -> str:
             f"Scoring: {h['scoring']}. Statistics: {h['statistics']['method']}, "
             f"{round(100 * h['statistics']['confidence'])} %; {h['statistics']['tie_rule']}.",
             f"Network weights flown (SHA-256): {weights}.",
+            *_stale_text(h),
             *_analysis_text(h),
             *_resumed_text(h),
         ]
     )
+
+
+def _stale_text(h: dict[str, Any]) -> list[str]:
+    """A warning when a network file flown here is not the one shipped now (retrained since, or
+    gone): the figures then describe other networks than ``quadlink fly`` would fly."""
+    changed = []
+    for key, sha in h.get("weights_sha256", {}).items():
+        f = weights_file(*key.removesuffix(".npz").split("/", 1))
+        now = hashlib.sha256(f.read_bytes()).hexdigest()[:12] if f is not None else "missing"
+        if now != sha:
+            changed.append(f"`{key}` now {now}")
+    if not changed:
+        return []
+    return [
+        f"**Stale:** the network files shipped now differ from the ones flown here ({', '.join(changed)}): "
+        "the network controllers' figures describe the earlier networks. Fly the suite again "
+        "(`--resume` re-flies only the network controllers)."
+    ]
 
 
 def _analysis_text(h: dict[str, Any]) -> list[str]:

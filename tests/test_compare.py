@@ -4,6 +4,7 @@ failed runs, parameter files, Dask and MAVLink sweeps, the results page."""
 from __future__ import annotations
 
 import copy
+import hashlib
 import json
 import math
 import shutil
@@ -751,6 +752,20 @@ def test_render_of_both_suites_says_where_each_claim_holds(thesis_run, fronts_ru
     page.write_text("<!-- generated:claims-both -->\n<!-- /generated:claims-both -->\n")
     assert compare.main(["--render", str(thesis_run[1]), str(stale), "--page", str(page), "--no-plots"]) == 0
     assert page.read_text() == text
+
+
+def test_the_header_says_when_the_networks_flown_are_not_the_shipped_ones():
+    """After a retrain a re-render must not pass the old networks' figures off as the shipped ones'."""
+    from gains.compare_variants import weights_file
+
+    f = weights_file("digital", "lm")
+    assert f is not None
+    sha = hashlib.sha256(f.read_bytes()).hexdigest()[:12]
+    header = {"weights_sha256": {"digital/lm.npz": sha}}
+    assert compare._stale_text(header) == []  # flown with the shipped file
+    header["weights_sha256"]["digital/lm.npz"] = "0123456789ab"
+    (line,) = compare._stale_text(header)
+    assert line.startswith("**Stale:**") and f"`digital/lm.npz` now {sha}" in line
 
 
 def _without_wall(obj):
