@@ -63,17 +63,14 @@ def test_report_records_origin_and_provenance(shipped: tuple[str, Path, dict]) -
 
 
 def test_every_network_records_why_it_stopped(shipped: tuple[str, Path, dict]) -> None:
-    """Every network's stop is a rule or the epoch cap, with the settings it ran under recorded.
-
-    The thesis's settings are ≤ 1000 epochs and 3 attempts; the shipped sets were trained with a
-    100-epoch cap and 2 attempts (docs/gains.md, "Stopping": the budget of this machine), so a
-    network may stop on the cap — the report says so per network, and the docs quote it."""
+    """Every network was trained at the thesis's settings (≤ 1000 epochs, 3 attempts, 1 000 000
+    samples per channel) and its stop is a rule or that cap, recorded per network."""
     s, _, rep = shipped
     for m in METHODS:
         sec = rep["methods"][m]
         opts = sec["options"]
         if m != "rbf":
-            assert 1 <= opts["epochs"] <= 1000 and 1 <= opts["max_attempts"] <= 3
+            assert (opts["epochs"], opts["max_attempts"]) == (1000, 3), (s, m)
         for ch, r in sec["channels"].items():
             rules = {"rbf": {"least_squares"}, "bp": {"min_grad", "max_fail", "plateau", "max_epochs"}}
             allowed = rules.get(m, {"min_grad", "max_fail", "plateau", "mu_max", "max_epochs"})
