@@ -594,7 +594,34 @@ def bench_train(n: int) -> dict[str, Any]:
     lm_anchor_epoch(X[:1000], y[:1000])  # warm-up (BLAS)
     res["anchor_epoch_s"] = min(lm_anchor_epoch(X, y) for _ in range(2))
     res["training_report"] = training_report_minutes()
+    res["training_jobs"] = training_jobs()
     return res
+
+
+def _shipped_reports() -> list[tuple[Path, dict[str, Any]]]:
+    root = Path(__file__).resolve().parents[1] / "quadlink" / "control" / "weights"
+    out = []
+    for f in sorted(root.glob("*/report.json")):
+        try:
+            rep = json.loads(f.read_text())
+        except (OSError, ValueError):
+            continue
+        if isinstance(rep, dict):
+            out.append((f, rep))
+    return out
+
+
+def training_jobs() -> dict[str, Any]:
+    """Per shipped set and method, the job's seconds (one core each) and the epochs its networks
+    ran (the shipped attempt's), from the reports: {"<set> <method>": {"seconds", "epochs"}}."""
+    jobs: dict[str, Any] = {}
+    for f, rep in _shipped_reports():
+        for m, sec in rep.get("methods", {}).items():
+            secs = sec.get("seconds")
+            if isinstance(secs, (int, float)):
+                epochs = [int(r.get("epochs", 0)) for r in sec.get("channels", {}).values()]
+                jobs[f"{f.parent.name} {m}"] = {"seconds": float(secs), "epochs": epochs}
+    return jobs
 
 
 def training_report_minutes() -> tuple[float, str, str] | None:
@@ -786,6 +813,32 @@ def why_missed(report: dict[str, Any], rows: list[Row]) -> list[str]:
             + (
                 f"; those alone (the SMC step, no network) measure {smc:.0f} µs."
                 if smc and math.isfinite(smc)
+                else "."
+            )
+        )
+    t = report.get("train")
+    if "train" in missed and isinstance(t, dict) and t.get("training_jobs") and t.get("training_report"):
+        jobs = t["training_jobs"]
+        total = sum(j["seconds"] for j in jobs.values())
+        lm = {k: j for k, j in jobs.items() if k.endswith(" lm")}
+        lm_s = sum(j["seconds"] for j in lm.values())
+        epochs = [e for j in lm.values() for e in j["epochs"]]
+        per = t.get("lm6_epoch_s_per_net")
+        out.append(
+            f"**Training.** The shipped run's {len(jobs)} jobs (a set and a method each, one core each) "
+            f"add up to {total / 60:.0f} min of one core, so 2 cores need at least {total / 120:.0f} min "
+            f"(measured: {t['training_report'][0]:.0f} min wall, data flights included; target "
+            f"{TARGET_TRAIN_MIN:g} min). The LM jobs are {100 * lm_s / total:.0f} % of it"
+            + (
+                f": their networks ran {min(epochs)}–{max(epochs)} epochs before their stop (the "
+                f"reports' epoch column)"
+                if epochs
+                else ""
+            )
+            + (
+                f", and an LM epoch costs {per:.2f} s per network in this run (JᵀJ over "
+                f"{t['n_train']:,} rows)."
+                if isinstance(per, (int, float)) and math.isfinite(per)
                 else "."
             )
         )

@@ -128,6 +128,30 @@ def test_why_missed_is_computed_from_the_run():
     assert bench.why_missed({"inprocess": {}}, met) == []  # nothing missed: nothing to explain
 
 
+def test_why_the_training_target_is_missed_comes_from_the_reports():
+    train = {
+        "n_train": 700_000,
+        "bp_epoch_s": 1.0,
+        "lm_epoch_s": 0.5,
+        "lm6_epoch_s_per_net": 0.45,
+        "anchor_epoch_s": 1.0,
+        "data": "synthetic",
+        "training_report": (41.0, "weights/thesis/report.json", "epochs 1000, attempts 3"),
+        "training_jobs": {
+            "thesis lm": {"seconds": 2400.0, "epochs": [300, 1000]},
+            "digital lm": {"seconds": 1200.0, "epochs": [151, 689]},
+            "thesis bp": {"seconds": 600.0, "epochs": [32, 176]},
+        },
+    }
+    rows = bench.train_rows(train)
+    assert rows[-1].met is False  # 41 min at the thesis settings against 30
+    (why,) = bench.why_missed({"train": train}, rows)
+    # 4200 s of one core = 70 min; on 2 cores at least 35 min; LM 3600 / 4200 = 86 %
+    assert "add up to 70 min of one core, so 2 cores need at least 35 min" in why
+    assert "measured: 41 min wall" in why and "LM jobs are 86 %" in why and "ran 151–1000 epochs" in why
+    assert "0.45 s per network" in why
+
+
 @pytest.mark.parametrize("argv", [["--skip", "gpu"], ["--seconds", "0.1"], ["--train-samples", "5"]])
 def test_bad_options_are_one_line_errors(argv, capsys):
     assert bench.main(argv) == 2
