@@ -56,7 +56,7 @@ TABLE_ENV = "QUADLINK_NN_FLIGHT_TABLE"
 def _fly(ctrl: str, disturbance: str, log_dir: Path) -> tuple[FlightRecord, str]:
     """One lockstep MAVLink flight: vehicle process + ``quadlink fly`` process → (record, output).
 
-    With ten flights starting at once, another flight's vehicle can take the free port between
+    With five flights starting at once, another flight's vehicle can take the free port between
     ``vehicle_proc.free_udp_port`` and the bind of ``quadlink fly``; that (and only that) is retried."""
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     for _attempt in range(3):
