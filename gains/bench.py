@@ -760,6 +760,14 @@ def format_rows(rows: list[Row], markdown: bool = False) -> str:
     return "\n".join([fmt.format(*head)] + [fmt.format(*row).rstrip() for row in body])
 
 
+def _scaled_fly_wall(m: dict[str, Any]) -> float | None:
+    """The lockstep flight's wall time scaled to FLIGHT_S [s], when the report has it."""
+    wall, secs = m.get("fly_wall_s"), m.get("flight_seconds")
+    if isinstance(wall, (int, float)) and isinstance(secs, (int, float)) and secs > 0:
+        return float(wall) * FLIGHT_S / float(secs)
+    return None
+
+
 def why_missed(report: dict[str, Any], rows: list[Row]) -> list[str]:
     """For each part with a missed target, one sentence of *why*, computed from this run's own
     figures (the floor each target sits on), never typed in."""
@@ -773,7 +781,12 @@ def why_missed(report: dict[str, Any], rows: list[Row]) -> list[str]:
             f"with no controller and no physics, need {pp:.1f} s for the {FLIGHT_S * CONTROL_RATE:,.0f} "
             f"cycles of a {FLIGHT_S:g} s flight (target {TARGET_FLIGHT_WALL_S:g} s); the flight adds the "
             f"controller, the physics and the logs on top, in series (lockstep: each side waits for "
-            f"the other)."
+            f"the other)"
+            + (
+                f": it takes {fly:.1f} s, {fly - pp:.1f} s more than the exchange alone."
+                if isinstance(fly := _scaled_fly_wall(m), float)
+                else "."
+            )
         )
     r = report.get("inprocess")
     c = report.get("controllers")
@@ -787,13 +800,21 @@ def why_missed(report: dict[str, Any], rows: list[Row]) -> list[str]:
         )
         left = max((target - phys) / steps * 1e6, 0.0)
         smc = c["step_us"].get("smc") if isinstance(c, dict) else None
+        run = r.get("run_s", {}).get("smc")
+        rest = (run * scale - phys) / steps * 1e6 - smc if run and smc and math.isfinite(smc) else None
         out.append(
             f"**In-process runs.** The physics alone takes {phys:.2f} s of a {FLIGHT_S:g} s run "
             f"({phys / steps * 1e6:.0f} µs per control step: {round(1 / CONTROL_RATE / 1e-4)} RK4 steps of "
             f"1e-4 s), which leaves {left:.0f} µs per control step of the {target:g} s {who} "
             f"target for the controller, the reference, the record and the port together"
             + (
-                f"; the SMC controller step alone measures {smc:.0f} µs."
+                f"; the SMC controller step alone measures {smc:.0f} µs"
+                + (
+                    f", and the SMC run spends another {rest:.0f} µs per step outside the physics and "
+                    f"the controller (reference, record, port and loop)."
+                    if rest is not None
+                    else "."
+                )
                 if smc and math.isfinite(smc)
                 else "."
             )
@@ -830,8 +851,8 @@ def why_missed(report: dict[str, Any], rows: list[Row]) -> list[str]:
             f"(measured: {t['training_report'][0]:.0f} min wall, data flights included; target "
             f"{TARGET_TRAIN_MIN:g} min). The LM jobs are {100 * lm_s / total:.0f} % of it"
             + (
-                f": their networks ran {min(epochs)}–{max(epochs)} epochs before their stop (the "
-                f"reports' epoch column)"
+                f": their networks ran {min(epochs)}–{max(epochs)} epochs (the reports' epoch column: "
+                f"each to a stopping rule or the epoch cap)"
                 if epochs
                 else ""
             )

@@ -124,6 +124,8 @@ def test_why_missed_is_computed_from_the_run():
     # 0.8 s of physics per 100 s = 32 µs of the 25,000 steps; (1.2 − 0.8) s / 25,000 = 16 µs left
     assert "takes 0.80 s" in why[0] and "(32 µs per control step" in why[0] and "leaves 16 µs" in why[0]
     assert "alone measures 30 µs" in why[0] and "takes 36 µs against the 35 µs target" in why[1]
+    # the SMC run: 3 s per 100 s − 0.8 s of physics = 88 µs per step, 30 of them the controller
+    assert "another 58 µs per step outside the physics and the controller" in why[0]
     met = bench.inprocess_rows({"flight_seconds": 100.0, "physics_s": 0.5, "run_s": {"smc": 1.0}})
     assert bench.why_missed({"inprocess": {}}, met) == []  # nothing missed: nothing to explain
 
