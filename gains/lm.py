@@ -98,7 +98,10 @@ def _unpack(theta: torch.Tensor, H: int) -> tuple[torch.Tensor, torch.Tensor, to
 def _tanh_(z: torch.Tensor) -> torch.Tensor:
     """tanh z = 2σ(2z) − 1, in place: the same function to 4e-16 absolute in float64, and torch's
     float64 sigmoid kernel is vectorised where its tanh is not (about 3× faster on one thread; the
-    hidden layer is most of an LM epoch's elementwise work)."""
+    hidden layer is most of an LM epoch's elementwise work).  Out of place when autograd is
+    recording (the Jacobian test differentiates the forward pass)."""
+    if z.requires_grad:
+        return 2.0 * torch.sigmoid(2.0 * z) - 1.0
     return torch.sigmoid(z.mul_(2.0), out=z).mul_(2.0).sub_(1.0)
 
 
