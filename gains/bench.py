@@ -598,16 +598,24 @@ def bench_train(n: int) -> dict[str, Any]:
     return res
 
 
-def _shipped_reports() -> list[tuple[Path, dict[str, Any]]]:
-    root = Path(__file__).resolve().parents[1] / "quadlink" / "control" / "weights"
+#: Where ``quadlink train`` reports live: the shipped weight sets, and gains/weights of older checkouts.
+REPORT_ROOTS = (
+    Path(__file__).resolve().parents[1] / "quadlink" / "control" / "weights",
+    Path(__file__).resolve().parent / "weights",
+)
+
+
+def _shipped_reports() -> list[tuple[str, str, dict[str, Any]]]:
+    """(set name, path relative to its root's parent, parsed report) of every readable report."""
     out = []
-    for f in sorted(root.glob("*/report.json")):
-        try:
-            rep = json.loads(f.read_text())
-        except (OSError, ValueError):
-            continue
-        if isinstance(rep, dict):
-            out.append((f, rep))
+    for root in REPORT_ROOTS:
+        for f in sorted(root.glob("**/report.json")):
+            try:
+                rep = json.loads(f.read_text())
+            except (OSError, ValueError):
+                continue
+            if isinstance(rep, dict):
+                out.append((f.parent.name, str(f.relative_to(root.parent)), rep))
     return out
 
 
@@ -615,12 +623,12 @@ def training_jobs() -> dict[str, Any]:
     """Per shipped set and method, the job's seconds (one core each) and the epochs its networks
     ran (the shipped attempt's), from the reports: {"<set> <method>": {"seconds", "epochs"}}."""
     jobs: dict[str, Any] = {}
-    for f, rep in _shipped_reports():
+    for set_name, _, rep in _shipped_reports():
         for m, sec in rep.get("methods", {}).items():
             secs = sec.get("seconds")
             if isinstance(secs, (int, float)):
                 epochs = [int(r.get("epochs", 0)) for r in sec.get("channels", {}).values()]
-                jobs[f"{f.parent.name} {m}"] = {"seconds": float(secs), "epochs": epochs}
+                jobs[f"{set_name} {m}"] = {"seconds": float(secs), "epochs": epochs}
     return jobs
 
 
@@ -628,24 +636,15 @@ def training_report_minutes() -> tuple[float, str, str] | None:
     """(wall minutes, which report, its LM settings "epochs E, attempts A") of the longest shipped
     ``quadlink train`` run that trained all three methods, from its ``report.json``
     (``provenance.wall_seconds``), when a shipped report has it."""
-    roots = (
-        Path(__file__).resolve().parents[1] / "quadlink" / "control" / "weights",
-        Path(__file__).resolve().parent / "weights",
-    )
     best: tuple[float, str, str] | None = None
-    for root in roots:
-        for f in sorted(root.glob("**/report.json")):
-            try:
-                rep = json.loads(f.read_text())
-            except (OSError, ValueError):
-                continue
-            wall = rep.get("provenance", {}).get("wall_seconds") if isinstance(rep, dict) else None
-            if not isinstance(wall, (int, float)) or set(rep.get("methods", {})) < {"bp", "lm", "rbf"}:
-                continue
-            if best is None or wall / 60.0 > best[0]:
-                o = rep["methods"]["lm"].get("options", {})
-                settings = f"epochs {o.get('epochs', '?')}, attempts {o.get('max_attempts', '?')}"
-                best = (wall / 60.0, str(f.relative_to(root.parent)), settings)
+    for _, where, rep in _shipped_reports():
+        wall = rep.get("provenance", {}).get("wall_seconds")
+        if not isinstance(wall, (int, float)) or set(rep.get("methods", {})) < {"bp", "lm", "rbf"}:
+            continue
+        if best is None or wall / 60.0 > best[0]:
+            o = rep["methods"]["lm"].get("options", {})
+            settings = f"epochs {o.get('epochs', '?')}, attempts {o.get('max_attempts', '?')}"
+            best = (wall / 60.0, where, settings)
     return best
 
 
@@ -801,23 +800,21 @@ def why_missed(report: dict[str, Any], rows: list[Row]) -> list[str]:
         left = max((target - phys) / steps * 1e6, 0.0)
         smc = c["step_us"].get("smc") if isinstance(c, dict) else None
         run = r.get("run_s", {}).get("smc")
-        rest = (run * scale - phys) / steps * 1e6 - smc if run and smc and math.isfinite(smc) else None
+        tail = "."
+        if smc and math.isfinite(smc):
+            tail = f"; the SMC controller step alone measures {smc:.0f} µs"
+            if run:
+                rest = (run * scale - phys) / steps * 1e6 - smc
+                tail += (
+                    f", and the SMC run spends another {rest:.0f} µs per step outside the physics and "
+                    f"the controller (reference, record, port and loop)"
+                )
+            tail += "."
         out.append(
             f"**In-process runs.** The physics alone takes {phys:.2f} s of a {FLIGHT_S:g} s run "
             f"({phys / steps * 1e6:.0f} µs per control step: {round(1 / CONTROL_RATE / 1e-4)} RK4 steps of "
             f"1e-4 s), which leaves {left:.0f} µs per control step of the {target:g} s {who} "
-            f"target for the controller, the reference, the record and the port together"
-            + (
-                f"; the SMC controller step alone measures {smc:.0f} µs"
-                + (
-                    f", and the SMC run spends another {rest:.0f} µs per step outside the physics and "
-                    f"the controller (reference, record, port and loop)."
-                    if rest is not None
-                    else "."
-                )
-                if smc and math.isfinite(smc)
-                else "."
-            )
+            f"target for the controller, the reference, the record and the port together" + tail
         )
     if (
         "controllers" in missed
@@ -845,24 +842,23 @@ def why_missed(report: dict[str, Any], rows: list[Row]) -> list[str]:
         lm_s = sum(j["seconds"] for j in lm.values())
         epochs = [e for j in lm.values() for e in j["epochs"]]
         per = t.get("lm6_epoch_s_per_net")
-        out.append(
+        text = (
             f"**Training.** The shipped run's {len(jobs)} jobs (a set and a method each, one core each) "
             f"add up to {total / 60:.0f} min of one core, so 2 cores need at least {total / 120:.0f} min "
             f"(measured: {t['training_report'][0]:.0f} min wall, data flights included; target "
             f"{TARGET_TRAIN_MIN:g} min). The LM jobs are {100 * lm_s / total:.0f} % of it"
-            + (
+        )
+        if epochs:
+            text += (
                 f": their networks ran {min(epochs)}–{max(epochs)} epochs (the reports' epoch column: "
                 f"each to a stopping rule or the epoch cap)"
-                if epochs
-                else ""
             )
-            + (
+        if isinstance(per, (int, float)) and math.isfinite(per):
+            text += (
                 f", and an LM epoch costs {per:.2f} s per network in this run (JᵀJ over "
-                f"{t['n_train']:,} rows)."
-                if isinstance(per, (int, float)) and math.isfinite(per)
-                else "."
+                f"{t['n_train']:,} rows)"
             )
-        )
+        out.append(text + ".")
     return out
 
 

@@ -375,15 +375,17 @@ def plan_line(
 # ----------------------------------------------------------------------------------- header
 
 
+def weights_sha(key: str) -> str | None:
+    """First 12 hex digits of the SHA-256 of the shipped network file ``key`` ("<set>/<method>.npz",
+    :func:`weights_key`), or None when it is not shipped."""
+    f = weights_file(*key.removesuffix(".npz").split("/", 1))
+    return None if f is None else hashlib.sha256(f.read_bytes()).hexdigest()[:12]
+
+
 def weights_used(specs: list[RunSpec]) -> dict[str, str]:
     """{weight set/method: first 12 hex digits of the file's SHA-256} of the networks flown."""
-    out = {}
-    for v in {s.variant for s in specs}:
-        key = weights_key(v)
-        f = None if key is None else weights_file(*key.removesuffix(".npz").split("/"))
-        if key is not None and f is not None:
-            out[key] = hashlib.sha256(f.read_bytes()).hexdigest()[:12]
-    return dict(sorted(out.items()))
+    keys = {k for k in (weights_key(v) for v in {s.variant for s in specs}) if k is not None}
+    return {k: sha for k in sorted(keys) if (sha := weights_sha(k)) is not None}
 
 
 def json_safe(obj: Any) -> Any:
@@ -500,8 +502,7 @@ def _stale_text(h: dict[str, Any]) -> list[str]:
     gone): the figures then describe other networks than ``quadlink fly`` would fly."""
     changed = []
     for key, sha in h.get("weights_sha256", {}).items():
-        f = weights_file(*key.removesuffix(".npz").split("/", 1))
-        now = hashlib.sha256(f.read_bytes()).hexdigest()[:12] if f is not None else "missing"
+        now = weights_sha(key) or "missing"
         if now != sha:
             changed.append(f"`{key}` now {now}")
     if not changed:
