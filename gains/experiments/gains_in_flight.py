@@ -65,6 +65,14 @@ def main(argv: list[str] | None = None) -> int:
         print("error: --duration must be > 0 and --dist-scale >= 0", file=sys.stderr)
         return 2
     recs = fly_all(args.duration, args.dist_scale, args.seed)
+    failed = {c: r.meta["outcome"] for c, r in recs.items() if r.meta["outcome"].get("status") != "complete"}
+    if failed:  # a flight that did not complete is not data: nothing is written
+        for c, o in failed.items():
+            print(
+                f"error: {c} did not complete ({o.get('status')}: {o.get('cause')}); nothing written",
+                file=sys.stderr,
+            )
+        return 1
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
