@@ -16,7 +16,8 @@ Rows (each: the figure, its baseline measured now, their ratio, the target and m
   parse** of those messages in one process, no sockets (the floor of this stack);
 * **in-process run** — a 100 s thesis run per controller (``quadlink.loop.run`` on the in-process
   plant port, one core; ``--quick``: 10 s, scaled) against the **physics alone** (the same
-  ``Vehicle.step`` calls with a constant hover command), each the best of three;
+  ``Vehicle.step`` calls with a constant hover command), each the best of three; and one SMC run
+  timed part by part (:func:`inprocess_split`), which the *why* of a missed target quotes;
 * **controller step** — one ``update`` per controller [µs] against **six networks evaluated in one
   batched numpy call** (the shipped BP weights stacked over the channels);
 * **training epoch** — seconds per BP and per LM epoch of ``gains.bp``/``gains.lm`` on
@@ -368,7 +369,8 @@ def controllers() -> list[str]:
 
 def bench_inprocess(seconds: float) -> dict[str, Any]:
     """Wall seconds of a ``seconds`` in-process thesis run (nominal scenario) per controller, and of
-    the physics alone (each the best of :data:`REPEATS`)."""
+    the physics alone (each the best of :data:`REPEATS`); ``split``: the SMC run timed part by part
+    (:func:`inprocess_split`)."""
     from gains.compare_variants import Variant
     from gains.scenarios import SCENARIOS
     from gains.sweep import RunSpec, fly_inprocess
@@ -379,7 +381,111 @@ def bench_inprocess(seconds: float) -> dict[str, Any]:
         spec = RunSpec("nominal", Variant(c, c), 0, seconds, CONTROL_RATE)
         fly_inprocess(RunSpec("nominal", Variant(c, c), 0, 0.1, CONTROL_RATE), sc)  # warm-up
         out["run_s"][c] = best_wall(lambda spec=spec: fly_inprocess(spec, sc))
+    out["split"] = inprocess_split(seconds)
     return out
+
+
+#: The calls of an in-process step that :func:`inprocess_split` times: role → {method: part}.
+SPLIT_CALLS: dict[str, dict[str, str]] = {
+    "reference": {"sample": "reference"},
+    "controller": {"update": "controller"},
+    "record": {"append": "record"},
+    "port": {"actuate": "actuate", "observe": "observe"},
+}
+
+
+def _timer(fn: Any, part: str, spent: dict[str, float]) -> Any:
+    """``fn`` with its wall time added to ``spent[part]`` [s] at each call (and the end of the
+    call, when it is the latest, as ``spent["end"]``; the first call's start as ``spent["start"]``)."""
+    clock = time.perf_counter
+
+    def timed(*args: Any) -> Any:
+        t0 = clock()
+        if not spent["start"]:
+            spent["start"] = t0
+        try:
+            return fn(*args)
+        finally:
+            spent["end"] = t1 = clock()
+            spent[part] += t1 - t0
+
+    return timed
+
+
+def timer_overhead(calls: int = 200_000) -> tuple[float, float]:
+    """(inside, outside) [µs]: what a :func:`_timer` adds to one call inside the interval it
+    measures, and outside it (best of 3, against the same call untimed)."""
+    spent = {"noop": 0.0, "start": 0.0, "end": 0.0}
+
+    def noop(*args: Any) -> None:
+        return None
+
+    timed = _timer(noop, "noop", spent)
+    best_timed = best_plain = math.inf
+    for _ in range(3):
+        spent["noop"] = 0.0
+        t0 = time.perf_counter()
+        for _ in range(calls):
+            timed(0.0, 0.0, 0.0)
+        t1 = time.perf_counter()
+        for _ in range(calls):
+            noop(0.0, 0.0, 0.0)
+        t2 = time.perf_counter()
+        if t1 - t0 < best_timed:
+            best_timed, inside = t1 - t0, spent["noop"] / calls * 1e6
+        best_plain = min(best_plain, t2 - t1)
+    total = (best_timed - best_plain) / calls * 1e6
+    return inside, max(total - inside, 0.0)
+
+
+class _Timed:
+    """``obj`` with the methods of ``calls`` ({method: part}) timed into ``spent``; every other
+    attribute is the object's own."""
+
+    def __init__(self, obj: Any, calls: dict[str, str], spent: dict[str, float]) -> None:
+        self._obj = obj
+        for method, part in calls.items():
+            setattr(self, method, _timer(getattr(obj, method), part, spent))
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._obj, name)
+
+
+def inprocess_split(seconds: float, controller: str = "smc") -> dict[str, Any]:
+    """Where one in-process control step's time goes: a ``seconds`` nominal run of ``controller``
+    through ``quadlink.loop.run`` with each part's calls timed (the reference's ``sample``, the
+    controller's ``update``, the record's ``append``, the port's ``actuate`` — the vehicle's
+    autopilot and physics — and ``observe``, the run's step hook), µs per step; ``loop`` is the rest
+    of the loop's wall time, from its first call to its last (the loop itself).  The timers' own cost,
+    measured apart (:func:`timer_overhead`), is taken off each part and the loop."""
+    from gains.compare_variants import Variant
+    from gains.scenarios import SCENARIOS
+    from gains.sweep import RunSpec, fly_inprocess
+
+    parts = [p for calls in SPLIT_CALLS.values() for p in calls.values()] + ["hook"]
+    spent = dict.fromkeys([*parts, "start", "end"], 0.0)
+
+    def wrap(role: str, obj: Any) -> Any:
+        if role == "hook":
+            return _timer(obj, "hook", spent)
+        return _Timed(obj, SPLIT_CALLS[role], spent)
+
+    sc = SCENARIOS["nominal"]
+    spec = RunSpec("nominal", Variant(controller, controller), 0, seconds, CONTROL_RATE)
+    fly_inprocess(RunSpec("nominal", Variant(controller, controller), 0, 0.1, CONTROL_RATE), sc)  # warm-up
+    rec, _, _ = fly_inprocess(spec, sc, wrap=wrap)
+    steps = len(rec)
+    inside, outside = timer_overhead()
+    # one timed call per part and step (observe: one more, before the first step)
+    us = {part: spent[part] / steps * 1e6 - inside for part in parts}
+    span = (spent["end"] - spent["start"]) / steps * 1e6
+    us["loop"] = span - sum(us.values()) - len(parts) * (inside + outside)
+    return {
+        "controller": controller,
+        "steps": steps,
+        "us_per_step": us,
+        "timer_us": {"inside": inside, "outside": outside},
+    }
 
 
 def inprocess_rows(r: dict[str, Any]) -> list[Row]:
@@ -799,17 +905,19 @@ def why_missed(report: dict[str, Any], rows: list[Row]) -> list[str]:
         )
         left = max((target - phys) / steps * 1e6, 0.0)
         smc = c["step_us"].get("smc") if isinstance(c, dict) else None
-        run = r.get("run_s", {}).get("smc")
+        split = r.get("split")
         tail = "."
-        if smc and math.isfinite(smc):
-            tail = f"; the SMC controller step alone measures {smc:.0f} µs"
-            if run:
-                rest = (run * scale - phys) / steps * 1e6 - smc
-                tail += (
-                    f", and the SMC run spends another {rest:.0f} µs per step outside the physics and "
-                    f"the controller (reference, record, port and loop)"
-                )
-            tail += "."
+        if isinstance(split, dict):
+            us = split["us_per_step"]
+            alone = f"; alone, its step measures {smc:.0f} µs" if smc and math.isfinite(smc) else ""
+            tail = (
+                f". Timed part by part, one {split['controller'].upper()} step of the loop spends "
+                f"{us['actuate']:.0f} µs in the vehicle's autopilot and physics (the port's actuate; "
+                f"the physics alone {phys / steps * 1e6:.0f} µs), {us['controller']:.0f} µs in the "
+                f"controller{alone}, {us['reference']:.0f} µs in the reference, {us['record']:.0f} µs "
+                f"in the record, {us['hook']:.0f} µs in the run's step hook, {us['observe']:.0f} µs in "
+                f"observe and {us['loop']:.0f} µs in the loop itself."
+            )
         out.append(
             f"**In-process runs.** The physics alone takes {phys:.2f} s of a {FLIGHT_S:g} s run "
             f"({phys / steps * 1e6:.0f} µs per control step: {round(1 / CONTROL_RATE / 1e-4)} RK4 steps of "

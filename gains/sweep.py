@@ -172,10 +172,14 @@ def make_port(vehicle: Any, period: float, sensor_noise: float, seed: int) -> An
 
 
 def fly_inprocess(
-    spec: RunSpec, sc: Scenario, reference: str = "thesis"
+    spec: RunSpec, sc: Scenario, reference: str = "thesis", wrap: Callable[[str, Any], Any] | None = None
 ) -> tuple[Any, dict[str, str], np.ndarray]:
     """Fly ``spec`` in-process on scenario ``sc`` along ``reference``: (record with the true state,
-    outcome {"status", "cause"}, peak |Δ_i| of the vehicle's disturbance per channel)."""
+    outcome {"status", "cause"}, peak |Δ_i| of the vehicle's disturbance per channel).
+
+    ``wrap(role, obj)``, when given, returns what the run uses in place of each of its parts (role
+    "reference", "controller", "port", "record" or "hook"): the benchmark's timing proxies
+    (:func:`gains.bench.inprocess_split`)."""
     from quadlink.loop import run
     from quadlink.record import FlightRecord, capacity_for
     from quadlink.reference import make_reference
@@ -195,8 +199,14 @@ def fly_inprocess(
         "mode": "in-process",
     }
     record = FlightRecord(meta, capacity_for(spec.duration, 1.0 / spec.rate))
-    rec = run(ctrl, make_reference(reference), port, spec.duration, record, on_step=watch)
-    return rec, port.outcome(), watch.peak
+    parts: dict[str, Any] = {
+        "reference": make_reference(reference), "controller": ctrl, "port": port, "record": record,
+        "hook": watch,
+    }  # fmt: skip
+    if wrap is not None:
+        parts = {role: wrap(role, obj) for role, obj in parts.items()}
+    run(parts["controller"], parts["reference"], parts["port"], spec.duration, parts["record"], parts["hook"])
+    return record, port.outcome(), watch.peak
 
 
 # ----------------------------------------------------------------------------- MAVLink

@@ -115,7 +115,23 @@ def test_rows_are_ratios_to_their_baselines_with_targets():
 
 def test_why_missed_is_computed_from_the_run():
     report = {
-        "inprocess": {"flight_seconds": 10.0, "physics_s": 0.08, "run_s": {"smc": 0.3}},
+        "inprocess": {
+            "flight_seconds": 10.0,
+            "physics_s": 0.08,
+            "run_s": {"smc": 0.3},
+            "split": {
+                "controller": "smc",
+                "us_per_step": {
+                    "actuate": 41.0,
+                    "controller": 33.0,
+                    "reference": 9.0,
+                    "record": 8.0,
+                    "hook": 4.0,
+                    "observe": 2.0,
+                    "loop": 3.0,
+                },  # fmt: skip
+            },
+        },
         "controllers": {"step_us": {"smc": 30.0, "almsmc": 90.0}, "batched_nets_us": 36.0},
     }
     rows = bench.inprocess_rows(report["inprocess"]) + bench.controller_rows(report["controllers"])
@@ -123,9 +139,11 @@ def test_why_missed_is_computed_from_the_run():
     assert len(why) == 2  # no MAVLink part in this report
     # 0.8 s of physics per 100 s = 32 µs of the 25,000 steps; (1.2 − 0.8) s / 25,000 = 16 µs left
     assert "takes 0.80 s" in why[0] and "(32 µs per control step" in why[0] and "leaves 16 µs" in why[0]
-    assert "alone measures 30 µs" in why[0] and "takes 36 µs against the 35 µs target" in why[1]
-    # the SMC run: 3 s per 100 s − 0.8 s of physics = 88 µs per step, 30 of them the controller
-    assert "another 58 µs per step outside the physics and the controller" in why[0]
+    assert "takes 36 µs against the 35 µs target" in why[1]
+    # the split of the SMC run's step, part by part, with the physics alone and the isolated step
+    assert "41 µs in the vehicle's autopilot and physics (the port's actuate; the physics alone 32" in why[0]
+    assert "33 µs in the controller; alone, its step measures 30 µs, 9 µs in the reference" in why[0]
+    assert "8 µs in the record, 4 µs in the run's step hook, 2 µs in observe and 3 µs in the loop" in why[0]
     met = bench.inprocess_rows({"flight_seconds": 100.0, "physics_s": 0.5, "run_s": {"smc": 1.0}})
     assert bench.why_missed({"inprocess": {}}, met) == []  # nothing missed: nothing to explain
 
@@ -172,6 +190,11 @@ def test_quick_bench_runs_every_part_and_writes_json_and_markdown(tmp_path, caps
     )
     assert m["cycles_per_s"] > 50 and m["raw"]["cycles_per_s"] > 0 and m["ping_pong"]["cycles_per_s"] > 0
     assert set(r["inprocess"]["run_s"]) >= {"smc", "asmc"} and r["inprocess"]["physics_s"] > 0
+    split = r["inprocess"]["split"]
+    assert split["steps"] == 500 and split["controller"] == "smc"  # 2 s at 250 Hz
+    us = split["us_per_step"]
+    assert set(us) == {"reference", "controller", "record", "actuate", "observe", "hook", "loop"}
+    assert all(v > 0 for k, v in us.items() if k != "loop")  # each part was timed in the run
     assert set(r["controllers"]["step_us"]) >= {"smc", "asmc"}
     assert isinstance(r["train"], dict) or r["train"].startswith("skipped: ")
     names = [row["name"] for row in r["rows"]]
