@@ -654,6 +654,46 @@ def test_mavlink_run_matches_in_process():
     assert all(math.isnan(v) for v in over_mav.dist_peak)  # not visible over the wire
 
 
+DROPPER = '''
+import numpy as np
+from quadlink.control.api import ControlOutput
+
+class Dropper:
+    """Climbs at 1.15 x hover thrust, then cuts the motors at t = 1.2 s: a crash on touchdown."""
+    name = "dropper"
+    outputs = frozenset({"actuator"})
+    def __init__(self, model, params):
+        self.u1 = 1.15 * model.hover_thrust
+    def reset(self):
+        pass
+    def update(self, t, state, ref):
+        return ControlOutput(np.array([self.u1 if t < 1.2 else 0.0, 0.0, 0.0, 0.0]), None, {})
+
+def dropper(model, params, **kw):
+    return Dropper(model, params)
+'''
+
+
+def test_a_crashed_mavlink_run_is_a_failure_not_data(tmp_path, monkeypatch):
+    """``--mavlink`` end to end: a controller (a plug-in, found through real distribution metadata)
+    that drops the vehicle from a few metres; the lockstep sim-vehicle child reports the crash over
+    MAVLink, the flight's outcome says so, and the run is a failure: never averaged in."""
+    site = tmp_path / "site"
+    info = site / "qldrop-0.1.dist-info"
+    info.mkdir(parents=True)
+    (site / "qldrop.py").write_text(DROPPER)
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: qldrop\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text("[quadlink.controllers]\ndropper = qldrop:dropper\n")
+    monkeypatch.syspath_prepend(str(site))
+    r = run_one(RunSpec("nominal", Variant("dropper", "dropper"), 0, 6.0, mavlink=True))
+    assert not r.ok and r.outcome["status"] == "failed", (r.outcome, r.reason)
+    assert "vehicle reported: Crash: impact" in r.reason  # the vehicle's own verdict, over MAVLink
+    summary = summarize([r, _result("nominal", SMC, 0, 1.0)], compare_frontsuite.reference)
+    e = summary["nominal"]["variants"][r.spec.variant.id]
+    assert e["n_runs"] == 1 and e["n_ok"] == 0 and "Crash: impact" in e["failures"][0]["reason"]
+    assert e["per_seed"]["IAE.x"] == [None]  # its numbers are not data
+
+
 def test_cells_group_by_scenario_and_variant():
     cells = make_cells(
         [_result("lumped", SMC, 0, 1.0), _result("lumped", SMC, 1, 2.0), _result("nominal", SMC, 0, 1.0)]
