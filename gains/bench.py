@@ -159,6 +159,7 @@ def loop_stats(messages: list[tuple[float, Any]], companion_compid: int = 191) -
         "cycles": len(sends),
         "cycles_per_s": (len(sends) - 1) / span,
         "rtt_us": {k: v * 1e6 for k, v in _percentiles(r).items()},
+        "rtt_mean_us": float(r.mean()) * 1e6 if r.size else math.nan,
         "rtt_samples": int(r.size),
     }
 
@@ -873,6 +874,35 @@ def _scaled_fly_wall(m: dict[str, Any]) -> float | None:
     return None
 
 
+def _lockstep_split(m: dict[str, Any], ping_pong_s: float) -> str:
+    """Where the lockstep flight's time goes, from the flight's own ``.tlog`` figures: the round
+    trip (the vehicle's side and the sockets) and the companion's side of a cycle, and the part of
+    the wall time outside the trajectory (start and landing)."""
+    cps, rtt = m.get("cycles_per_s"), m.get("rtt_mean_us")
+    if not (
+        isinstance(cps, (int, float)) and cps > 0 and isinstance(rtt, (int, float)) and math.isfinite(rtt)
+    ):
+        return ""
+    cycle = 1e6 / cps
+    steps = FLIGHT_S * CONTROL_RATE
+    text = (
+        f" Per cycle of the trajectory the loop takes {cycle:.0f} µs (the ping-pong's whole cycle: "
+        f"{ping_pong_s / steps * 1e6:.0f} µs): the round trip from a setpoint's send to its "
+        f"telemetry's arrival — the vehicle's parse, autopilot, physics and telemetry, and two socket "
+        f"hops — averages {rtt:.0f} µs, which leaves {cycle - rtt:.0f} µs on the companion's side "
+        f"(parse, port, reference, controller, record, .tlog, pack)."
+    )
+    wall, n = m.get("fly_wall_s"), m.get("cycles")
+    if isinstance(wall, (int, float)) and isinstance(n, int) and n > 0:
+        loop = n / cps
+        text += (
+            f" The flight's {n:,} trajectory cycles take {loop:.1f} s of its {wall:.1f} s wall (as "
+            f"flown, unscaled); the other {wall - loop:.1f} s are the start (the vehicle process, "
+            f"heartbeat, arming) and the landing."
+        )
+    return text
+
+
 def why_missed(report: dict[str, Any], rows: list[Row]) -> list[str]:
     """For each part with a missed target, one sentence of *why*, computed from this run's own
     figures (the floor each target sits on), never typed in."""
@@ -892,6 +922,7 @@ def why_missed(report: dict[str, Any], rows: list[Row]) -> list[str]:
                 if isinstance(fly := _scaled_fly_wall(m), float)
                 else "."
             )
+            + _lockstep_split(m, pp)
         )
     r = report.get("inprocess")
     c = report.get("controllers")

@@ -45,6 +45,7 @@ def test_loop_stats_on_a_known_exchange():
     assert s["cycles_per_s"] == pytest.approx(1000.0, rel=1e-6)
     # fresh observation = ATTITUDE and LOCAL_POSITION_NED both newer: complete at the third message
     assert s["rtt_us"]["p50"] == pytest.approx(320.0, abs=0.5)
+    assert s["rtt_mean_us"] == pytest.approx(320.0, abs=0.5)
     assert s["rtt_samples"] == 100
 
 
@@ -111,6 +112,26 @@ def test_rows_are_ratios_to_their_baselines_with_targets():
     text = bench.format_rows(rows, markdown=True)
     assert "| in-process 100 s run, smc | 1 s | physics alone: 0.5 s | 2 | ≤ 1.2 s | met |" in text
     assert "MISSED" in text
+
+
+def test_why_the_lockstep_flight_is_slow_is_split_from_its_tlog_figures():
+    m = {
+        "flight_seconds": 100.0,
+        "fly_wall_s": 10.0,
+        "cycles": 25_000,
+        "cycles_per_s": 3125.0,  # 320 µs a cycle
+        "rtt_mean_us": 200.0,
+        "rtt_us": {"p50": 190.0, "p90": 250.0, "p99": 400.0},
+        "raw": {"cycles_per_s": 12_000.0},
+        "ping_pong": {"cycles_per_s": 5000.0},
+    }
+    rows = bench.mavlink_rows(m)
+    assert [r.met for r in rows] == [False, False]  # 10 s > 8 s; 3125 / 12000 = 0.26 < 0.3
+    (why,) = bench.why_missed({"mavlink": m}, rows)
+    assert "need 5.0 s for the 25,000 cycles" in why and "it takes 10.0 s, 5.0 s more" in why
+    assert "the loop takes 320 µs (the ping-pong's whole cycle: 200 µs)" in why
+    assert "averages 200 µs, which leaves 120 µs on the companion's side" in why
+    assert "25,000 trajectory cycles take 8.0 s of its 10.0 s wall" in why and "other 2.0 s" in why
 
 
 def test_why_missed_is_computed_from_the_run():
