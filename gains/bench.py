@@ -288,10 +288,11 @@ def bench_mavlink(seconds: float) -> dict[str, Any]:
 
 def mavlink_rows(m: dict[str, Any]) -> list[Row]:
     scale = FLIGHT_S / m["flight_seconds"]
-    wall = m["fly_wall_s"] * scale
+    wall = _scaled_fly_wall(m)
+    assert wall is not None
     pp, raw = m["ping_pong"]["cycles_per_s"], m["raw"]["cycles_per_s"]
     cycles = FLIGHT_S * CONTROL_RATE  # control cycles of the stated flight
-    note = "" if scale == 1 else f"{m['flight_seconds']:g} s flight, scaled ×{scale:g}"
+    note = "" if scale == 1 else f"{m['flight_seconds']:g} s flight, its trajectory scaled ×{scale:g}"
     return [
         Row(
             "mavlink",
@@ -393,16 +394,22 @@ SPLIT_CALLS: dict[str, dict[str, str]] = {
     "record": {"append": "record"},
     "port": {"actuate": "actuate", "observe": "observe"},
 }
+#: The timed parts of a step: the calls of :data:`SPLIT_CALLS` and the run's step hook.
+SPLIT_PARTS: tuple[str, ...] = (*[p for calls in SPLIT_CALLS.values() for p in calls.values()], "hook")
 
 
-def _timer(fn: Any, part: str, spent: dict[str, float]) -> Any:
-    """``fn`` with its wall time added to ``spent[part]`` [s] at each call (and the end of the
-    call, when it is the latest, as ``spent["end"]``; the first call's start as ``spent["start"]``)."""
-    clock = time.perf_counter
+def new_spent() -> dict[str, float]:
+    """The totals :func:`_timer` adds to: 0 s per part of :data:`SPLIT_PARTS`, no call yet."""
+    return {**dict.fromkeys(SPLIT_PARTS, 0.0), "start": math.inf, "end": -math.inf}
+
+
+def _timer(fn: Any, part: str, spent: dict[str, float], clock: Any = time.perf_counter) -> Any:
+    """``fn`` with its wall time added to ``spent[part]`` [s] at each call, the first call's start
+    kept as ``spent["start"]`` and the latest end as ``spent["end"]`` (``spent``: :func:`new_spent`)."""
 
     def timed(*args: Any) -> Any:
         t0 = clock()
-        if not spent["start"]:
+        if t0 < spent["start"]:
             spent["start"] = t0
         try:
             return fn(*args)
@@ -411,32 +418,6 @@ def _timer(fn: Any, part: str, spent: dict[str, float]) -> Any:
             spent[part] += t1 - t0
 
     return timed
-
-
-def timer_overhead(calls: int = 200_000) -> tuple[float, float]:
-    """(inside, outside) [µs]: what a :func:`_timer` adds to one call inside the interval it
-    measures, and outside it (best of 3, against the same call untimed)."""
-    spent = {"noop": 0.0, "start": 0.0, "end": 0.0}
-
-    def noop(*args: Any) -> None:
-        return None
-
-    timed = _timer(noop, "noop", spent)
-    best_timed = best_plain = math.inf
-    for _ in range(3):
-        spent["noop"] = 0.0
-        t0 = time.perf_counter()
-        for _ in range(calls):
-            timed(0.0, 0.0, 0.0)
-        t1 = time.perf_counter()
-        for _ in range(calls):
-            noop(0.0, 0.0, 0.0)
-        t2 = time.perf_counter()
-        if t1 - t0 < best_timed:
-            best_timed, inside = t1 - t0, spent["noop"] / calls * 1e6
-        best_plain = min(best_plain, t2 - t1)
-    total = (best_timed - best_plain) / calls * 1e6
-    return inside, max(total - inside, 0.0)
 
 
 class _Timed:
@@ -452,41 +433,50 @@ class _Timed:
         return getattr(self._obj, name)
 
 
+def split_us(spent: dict[str, float], steps: int) -> dict[str, float]:
+    """µs per step of each timed part, and ``rest``: the time between the timed calls (the loop
+    itself and the timers' own cost, ≈ 0.2-0.5 µs a call), from the first call's start to the last
+    call's end.  (Each part includes its timer's share inside the interval it measures.)"""
+    us = {part: spent[part] / steps * 1e6 for part in SPLIT_PARTS}
+    us["rest"] = (spent["end"] - spent["start"]) / steps * 1e6 - sum(us.values())
+    return us
+
+
 def inprocess_split(seconds: float, controller: str = "smc") -> dict[str, Any]:
     """Where one in-process control step's time goes: a ``seconds`` nominal run of ``controller``
-    through ``quadlink.loop.run`` with each part's calls timed (the reference's ``sample``, the
-    controller's ``update``, the record's ``append``, the port's ``actuate`` — the vehicle's
-    autopilot and physics — and ``observe``, the run's step hook), µs per step; ``loop`` is the rest
-    of the loop's wall time, from its first call to its last (the loop itself).  The timers' own cost,
-    measured apart (:func:`timer_overhead`), is taken off each part and the loop."""
+    through ``quadlink.loop.run`` with each part's calls timed — the reference's ``sample``, the
+    controller's ``update``, the record's ``append``, the port's ``actuate`` (the vehicle's autopilot
+    and physics) and ``observe``, and the run's step hook — in µs per step (:func:`split_us`); the
+    run with the shortest span of :data:`REPEATS` (the machine is shared).  ``total_us``: that
+    span per step, to hold against the untimed run's row."""
     from gains.compare_variants import Variant
     from gains.scenarios import SCENARIOS
     from gains.sweep import RunSpec, fly_inprocess
 
-    parts = [p for calls in SPLIT_CALLS.values() for p in calls.values()] + ["hook"]
-    spent = dict.fromkeys([*parts, "start", "end"], 0.0)
-
-    def wrap(role: str, obj: Any) -> Any:
-        if role == "hook":
-            return _timer(obj, "hook", spent)
-        return _Timed(obj, SPLIT_CALLS[role], spent)
-
     sc = SCENARIOS["nominal"]
     spec = RunSpec("nominal", Variant(controller, controller), 0, seconds, CONTROL_RATE)
     fly_inprocess(RunSpec("nominal", Variant(controller, controller), 0, 0.1, CONTROL_RATE), sc)  # warm-up
-    rec, _, _ = fly_inprocess(spec, sc, wrap=wrap)
-    steps = len(rec)
-    inside, outside = timer_overhead()
-    # one timed call per part and step (observe: one more, before the first step)
-    us = {part: spent[part] / steps * 1e6 - inside for part in parts}
-    span = (spent["end"] - spent["start"]) / steps * 1e6
-    us["loop"] = span - sum(us.values()) - len(parts) * (inside + outside)
-    return {
-        "controller": controller,
-        "steps": steps,
-        "us_per_step": us,
-        "timer_us": {"inside": inside, "outside": outside},
-    }
+    best: dict[str, Any] | None = None
+    for _ in range(REPEATS):
+        spent = new_spent()
+
+        def wrap(role: str, obj: Any, spent: dict[str, float] = spent) -> Any:
+            if role == "hook":
+                return _timer(obj, "hook", spent)
+            return _Timed(obj, SPLIT_CALLS[role], spent)
+
+        rec, _, _ = fly_inprocess(spec, sc, wrap=wrap)
+        steps = len(rec)
+        total = (spent["end"] - spent["start"]) / steps * 1e6
+        if best is None or total < best["total_us"]:
+            best = {
+                "controller": controller,
+                "steps": steps,
+                "total_us": total,
+                "us_per_step": split_us(spent, steps),
+            }
+    assert best is not None
+    return best
 
 
 def inprocess_rows(r: dict[str, Any]) -> list[Row]:
@@ -866,18 +856,33 @@ def format_rows(rows: list[Row], markdown: bool = False) -> str:
     return "\n".join([fmt.format(*head)] + [fmt.format(*row).rstrip() for row in body])
 
 
-def _scaled_fly_wall(m: dict[str, Any]) -> float | None:
-    """The lockstep flight's wall time scaled to FLIGHT_S [s], when the report has it."""
-    wall, secs = m.get("fly_wall_s"), m.get("flight_seconds")
-    if isinstance(wall, (int, float)) and isinstance(secs, (int, float)) and secs > 0:
-        return float(wall) * FLIGHT_S / float(secs)
+def _trajectory_s(m: dict[str, Any]) -> float | None:
+    """Wall seconds of the flight's trajectory: from its first setpoint to its last (the ``.tlog``
+    figures: ``cycles`` setpoints at ``cycles_per_s``), when the report has them."""
+    n, cps = m.get("cycles"), m.get("cycles_per_s")
+    if isinstance(n, int) and n > 1 and isinstance(cps, (int, float)) and cps > 0:
+        return (n - 1) / float(cps)
     return None
 
 
+def _scaled_fly_wall(m: dict[str, Any]) -> float | None:
+    """The lockstep flight's wall time stated for FLIGHT_S [s] of flight: a shorter flight's
+    trajectory time scaled up, its start and landing (which do not grow with the flight) as flown;
+    None when the report lacks the wall time."""
+    wall, secs = m.get("fly_wall_s"), m.get("flight_seconds")
+    if not (isinstance(wall, (int, float)) and isinstance(secs, (int, float)) and secs > 0):
+        return None
+    scale = FLIGHT_S / float(secs)
+    traj = _trajectory_s(m)
+    if traj is None or traj > wall:
+        return float(wall) * scale
+    return float(wall) - traj + traj * scale
+
+
 def _lockstep_split(m: dict[str, Any], ping_pong_s: float) -> str:
-    """Where the lockstep flight's time goes, from the flight's own ``.tlog`` figures: the round
-    trip (the vehicle's side and the sockets) and the companion's side of a cycle, and the part of
-    the wall time outside the trajectory (start and landing)."""
+    """Where the lockstep flight's time goes, from the flight's own ``.tlog`` stamps (the companion
+    stamps a setpoint after its send and telemetry after its receive and framing): the round trip
+    and the rest of a cycle, and the wall time outside the trajectory (start and landing)."""
     cps, rtt = m.get("cycles_per_s"), m.get("rtt_mean_us")
     if not (
         isinstance(cps, (int, float)) and cps > 0 and isinstance(rtt, (int, float)) and math.isfinite(rtt)
@@ -887,18 +892,18 @@ def _lockstep_split(m: dict[str, Any], ping_pong_s: float) -> str:
     steps = FLIGHT_S * CONTROL_RATE
     text = (
         f" Per cycle of the trajectory the loop takes {cycle:.0f} µs (the ping-pong's whole cycle: "
-        f"{ping_pong_s / steps * 1e6:.0f} µs): the round trip from a setpoint's send to its "
-        f"telemetry's arrival — the vehicle's parse, autopilot, physics and telemetry, and two socket "
-        f"hops — averages {rtt:.0f} µs, which leaves {cycle - rtt:.0f} µs on the companion's side "
-        f"(parse, port, reference, controller, record, .tlog, pack)."
+        f"{ping_pong_s / steps * 1e6:.0f} µs). From a setpoint's stamp to the stamp of the telemetry "
+        f"that completes the next observation — the vehicle's parse, autopilot, physics and telemetry "
+        f"and two socket hops, while the companion does its post-send work (the step hook, .tlog) — "
+        f"averages {rtt:.0f} µs; from there to the next setpoint's stamp (decode, port, reference, "
+        f"controller, record, pack, send) the other {cycle - rtt:.0f} µs."
     )
-    wall, n = m.get("fly_wall_s"), m.get("cycles")
-    if isinstance(wall, (int, float)) and isinstance(n, int) and n > 0:
-        loop = n / cps
+    wall, traj = m.get("fly_wall_s"), _trajectory_s(m)
+    if isinstance(wall, (int, float)) and traj is not None and traj <= wall:
         text += (
-            f" The flight's {n:,} trajectory cycles take {loop:.1f} s of its {wall:.1f} s wall (as "
-            f"flown, unscaled); the other {wall - loop:.1f} s are the start (the vehicle process, "
-            f"heartbeat, arming) and the landing."
+            f" The flight's {m['cycles']:,} trajectory cycles take {traj:.1f} s of its {wall:.1f} s wall "
+            f"(as flown, unscaled); the other {wall - traj:.1f} s are the start (the vehicle process, "
+            f"heartbeat, configuration, arming, the pre-stream) and the landing."
         )
     return text
 
@@ -910,15 +915,22 @@ def why_missed(report: dict[str, Any], rows: list[Row]) -> list[str]:
     out: list[str] = []
     m = report.get("mavlink")
     if "mavlink" in missed and isinstance(m, dict):
-        pp = FLIGHT_S * CONTROL_RATE / m["ping_pong"]["cycles_per_s"]
+        steps = FLIGHT_S * CONTROL_RATE
+        pp = steps / m["ping_pong"]["cycles_per_s"]
         out.append(
             f"**Lockstep flight.** Two Python processes exchanging the same MAVLink messages over UDP, "
             f"with no controller and no physics, need {pp:.1f} s for the {FLIGHT_S * CONTROL_RATE:,.0f} "
-            f"cycles of a {FLIGHT_S:g} s flight (target {TARGET_FLIGHT_WALL_S:g} s); the flight adds the "
-            f"controller, the physics and the logs on top, in series (lockstep: each side waits for "
-            f"the other)"
+            f"cycles of a {FLIGHT_S:g} s flight (target {TARGET_FLIGHT_WALL_S:g} s). The flight adds the "
+            f"controller, the physics and the logs to each cycle, in series (lockstep: each side waits "
+            f"for the other)"
             + (
-                f": it takes {fly:.1f} s, {fly - pp:.1f} s more than the exchange alone."
+                f": at its {cps:,.0f} cycles/s the {steps:,.0f} cycles take {steps / cps:.1f} s, "
+                f"{steps / cps - pp:.1f} s more than the exchange alone"
+                if isinstance(cps := m.get("cycles_per_s"), (int, float)) and cps > 0
+                else ""
+            )
+            + (
+                f"; with its start and landing the flight takes {fly:.1f} s."
                 if isinstance(fly := _scaled_fly_wall(m), float)
                 else "."
             )
@@ -935,19 +947,26 @@ def why_missed(report: dict[str, Any], rows: list[Row]) -> list[str]:
             (TARGET_INPROCESS_SMC_S, "SMC") if smc_missed else (TARGET_INPROCESS_S, "per-controller")
         )
         left = max((target - phys) / steps * 1e6, 0.0)
-        smc = c["step_us"].get("smc") if isinstance(c, dict) else None
         split = r.get("split")
         tail = "."
         if isinstance(split, dict):
-            us = split["us_per_step"]
-            alone = f"; alone, its step measures {smc:.0f} µs" if smc and math.isfinite(smc) else ""
+            us, who_split = split["us_per_step"], split["controller"]
+            alone_us = c["step_us"].get(who_split) if isinstance(c, dict) else None
+            alone = (
+                f" (its step alone, one fixed state in a tight loop: {alone_us:.0f} µs)"
+                if isinstance(alone_us, (int, float)) and math.isfinite(alone_us)
+                else ""
+            )
+            untimed = r.get("run_s", {}).get(who_split)
+            against = f", against {untimed * scale / steps * 1e6:.0f} µs untimed" if untimed else ""
             tail = (
-                f". Timed part by part, one {split['controller'].upper()} step of the loop spends "
+                f". Timed part by part (the fastest of {REPEATS} timed runs: {split['total_us']:.0f} µs "
+                f"per step{against}), one {who_split.upper()} step of the loop spends "
                 f"{us['actuate']:.0f} µs in the vehicle's autopilot and physics (the port's actuate; "
-                f"the physics alone {phys / steps * 1e6:.0f} µs), {us['controller']:.0f} µs in the "
-                f"controller{alone}, {us['reference']:.0f} µs in the reference, {us['record']:.0f} µs "
+                f"the physics alone, measured apart: {phys / steps * 1e6:.0f} µs), {us['controller']:.0f} µs "
+                f"in the controller{alone}, {us['reference']:.0f} µs in the reference, {us['record']:.0f} µs "
                 f"in the record, {us['hook']:.0f} µs in the run's step hook, {us['observe']:.0f} µs in "
-                f"observe and {us['loop']:.0f} µs in the loop itself."
+                f"observe and {us['rest']:.0f} µs between these calls (the loop and the timers)."
             )
         out.append(
             f"**In-process runs.** The physics alone takes {phys:.2f} s of a {FLIGHT_S:g} s run "

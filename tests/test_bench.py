@@ -15,8 +15,9 @@ from gains import bench  # noqa: E402
 from quadlink.link import TlogWriter  # noqa: E402
 
 
-def _messages(rtt_s: float, period_s: float, n: int) -> list[tuple[float, object]]:
-    """A scripted lockstep exchange: setpoint at k·period, telemetry rtt later (3 messages)."""
+def _messages(rtt_s: float | list[float], period_s: float, n: int) -> list[tuple[float, object]]:
+    """A scripted lockstep exchange: setpoint at k·period, telemetry rtt later (3 messages; rtt_s:
+    one for every cycle, or one per cycle)."""
     comp = mavlink.MAVLink(None, srcSystem=1, srcComponent=191)
     veh = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     out = []
@@ -35,7 +36,7 @@ def _messages(rtt_s: float, period_s: float, n: int) -> list[tuple[float, object
             )
         ):
             m.pack(veh)
-            out.append((t + rtt_s + j * 1e-5, m))
+            out.append((t + (rtt_s[k] if isinstance(rtt_s, list) else rtt_s) + j * 1e-5, m))
     return out
 
 
@@ -47,6 +48,10 @@ def test_loop_stats_on_a_known_exchange():
     assert s["rtt_us"]["p50"] == pytest.approx(320.0, abs=0.5)
     assert s["rtt_mean_us"] == pytest.approx(320.0, abs=0.5)
     assert s["rtt_samples"] == 100
+    # 90 round trips of 200 µs and 10 of 900 µs (+20 µs to the third message): median 220, mean 290
+    s = bench.loop_stats(_messages([200e-6] * 95 + [900e-6] * 10, period_s=1e-3, n=105))
+    assert s["rtt_us"]["p50"] == pytest.approx(220.0, abs=0.5)
+    assert s["rtt_mean_us"] == pytest.approx(290.0, abs=0.5)
 
 
 def test_read_tlog_round_trip(tmp_path):
@@ -128,10 +133,66 @@ def test_why_the_lockstep_flight_is_slow_is_split_from_its_tlog_figures():
     rows = bench.mavlink_rows(m)
     assert [r.met for r in rows] == [False, False]  # 10 s > 8 s; 3125 / 12000 = 0.26 < 0.3
     (why,) = bench.why_missed({"mavlink": m}, rows)
-    assert "need 5.0 s for the 25,000 cycles" in why and "it takes 10.0 s, 5.0 s more" in why
+    assert "need 5.0 s for the 25,000 cycles" in why
+    assert "at its 3,125 cycles/s the 25,000 cycles take 8.0 s, 3.0 s more than the exchange" in why
+    assert "with its start and landing the flight takes 10.0 s" in why
     assert "the loop takes 320 µs (the ping-pong's whole cycle: 200 µs)" in why
-    assert "averages 200 µs, which leaves 120 µs on the companion's side" in why
-    assert "25,000 trajectory cycles take 8.0 s of its 10.0 s wall" in why and "other 2.0 s" in why
+    assert "averages 200 µs; from there to the next setpoint's stamp" in why and "the other 120 µs" in why
+    assert "25,000 trajectory cycles take 8.0 s of its 10.0 s wall" in why and "the other 2.0 s are" in why
+
+
+def test_a_short_lockstep_flight_scales_its_trajectory_not_its_start():
+    m = {
+        "flight_seconds": 10.0,
+        "fly_wall_s": 3.0,
+        "cycles": 2_501,
+        "cycles_per_s": 2500.0,  # the trajectory: 1.0 s; start and landing: 2.0 s
+        "rtt_us": {"p50": 190.0, "p99": 400.0},
+        "raw": {"cycles_per_s": 12_000.0},
+        "ping_pong": {"cycles_per_s": 5000.0},
+    }
+    wall = bench.mavlink_rows(m)[0]
+    assert wall.value == pytest.approx(2.0 + 10 * 1.0) and "its trajectory scaled ×10" in wall.note
+
+
+def test_split_arithmetic_on_a_scripted_clock():
+    ticks = iter(range(100))
+    spent = bench.new_spent()
+    clock = lambda: float(next(ticks))  # noqa: E731 - one tick per reading
+    calls = {p: bench._timer(lambda *a: None, p, spent, clock) for p in bench.SPLIT_PARTS}
+    for _ in range(2):  # two steps: each timed call reads the clock twice, 1 s apart
+        for p in bench.SPLIT_PARTS:
+            calls[p]()
+    assert spent["start"] == 0.0 and spent["end"] == 4 * len(bench.SPLIT_PARTS) - 1
+    us = bench.split_us(spent, steps=2)
+    assert all(us[p] == pytest.approx(1e6) for p in bench.SPLIT_PARTS)  # 2 s over 2 steps each
+    # span 23 s over 2 steps = 11.5 s a step, 6 of it in the parts: 5.5 s between the calls
+    assert us["rest"] == pytest.approx(
+        (4 * len(bench.SPLIT_PARTS) - 1) / 2 * 1e6 - len(bench.SPLIT_PARTS) * 1e6
+    )
+
+
+def test_the_timed_run_flies_the_same_numbers():
+    """The split's timing proxies change no number of the run they time."""
+    from gains.compare_variants import Variant
+    from gains.scenarios import SCENARIOS
+    from gains.sweep import RunSpec, fly_inprocess
+
+    spec, sc = RunSpec("noise", Variant("asmc", "asmc"), 1, 2.0, 250.0), SCENARIOS["noise"]
+    spent = bench.new_spent()
+
+    def wrap(role, obj):
+        return (
+            bench._timer(obj, "hook", spent)
+            if role == "hook"
+            else bench._Timed(obj, bench.SPLIT_CALLS[role], spent)
+        )
+
+    (plain, o1, p1), (timed, o2, p2) = fly_inprocess(spec, sc), fly_inprocess(spec, sc, wrap=wrap)
+    assert len(plain) == len(timed) == 500 and o1 == o2 and np.array_equal(p1, p2)
+    for k in ("t", "state", "truth", "ref", "u", "att", "gains"):
+        assert np.array_equal(getattr(plain, k), getattr(timed, k)), k
+    assert all(spent[p] > 0 for p in bench.SPLIT_PARTS)  # every part was timed
 
 
 def test_why_missed_is_computed_from_the_run():
@@ -142,6 +203,7 @@ def test_why_missed_is_computed_from_the_run():
             "run_s": {"smc": 0.3},
             "split": {
                 "controller": "smc",
+                "total_us": 100.0,
                 "us_per_step": {
                     "actuate": 41.0,
                     "controller": 33.0,
@@ -149,7 +211,7 @@ def test_why_missed_is_computed_from_the_run():
                     "record": 8.0,
                     "hook": 4.0,
                     "observe": 2.0,
-                    "loop": 3.0,
+                    "rest": 3.0,
                 },  # fmt: skip
             },
         },
@@ -161,10 +223,12 @@ def test_why_missed_is_computed_from_the_run():
     # 0.8 s of physics per 100 s = 32 µs of the 25,000 steps; (1.2 − 0.8) s / 25,000 = 16 µs left
     assert "takes 0.80 s" in why[0] and "(32 µs per control step" in why[0] and "leaves 16 µs" in why[0]
     assert "takes 36 µs against the 35 µs target" in why[1]
-    # the split of the SMC run's step, part by part, with the physics alone and the isolated step
-    assert "41 µs in the vehicle's autopilot and physics (the port's actuate; the physics alone 32" in why[0]
-    assert "33 µs in the controller; alone, its step measures 30 µs, 9 µs in the reference" in why[0]
-    assert "8 µs in the record, 4 µs in the run's step hook, 2 µs in observe and 3 µs in the loop" in why[0]
+    # the split of the SMC run's step, part by part, beside the untimed run (3 s / 100 s: 120 µs a step)
+    assert "(the fastest of 3 timed runs: 100 µs per step, against 120 µs untimed)" in why[0]
+    assert "41 µs in the vehicle's autopilot and physics (the port's actuate; the physics alone" in why[0]
+    assert "measured apart: 32 µs), 33 µs in the controller (its step alone" in why[0]
+    assert "tight loop: 30 µs), 9 µs in the reference, 8 µs in the record, 4 µs in the run's" in why[0]
+    assert "2 µs in observe and 3 µs between these calls (the loop and the timers)" in why[0]
     met = bench.inprocess_rows({"flight_seconds": 100.0, "physics_s": 0.5, "run_s": {"smc": 1.0}})
     assert bench.why_missed({"inprocess": {}}, met) == []  # nothing missed: nothing to explain
 
@@ -214,8 +278,8 @@ def test_quick_bench_runs_every_part_and_writes_json_and_markdown(tmp_path, caps
     split = r["inprocess"]["split"]
     assert split["steps"] == 500 and split["controller"] == "smc"  # 2 s at 250 Hz
     us = split["us_per_step"]
-    assert set(us) == {"reference", "controller", "record", "actuate", "observe", "hook", "loop"}
-    assert all(v > 0 for k, v in us.items() if k != "loop")  # each part was timed in the run
+    assert set(us) == {"reference", "controller", "record", "actuate", "observe", "hook", "rest"}
+    assert split["total_us"] == pytest.approx(sum(us.values()))
     assert set(r["controllers"]["step_us"]) >= {"smc", "asmc"}
     assert isinstance(r["train"], dict) or r["train"].startswith("skipped: ")
     names = [row["name"] for row in r["rows"]]

@@ -8,6 +8,7 @@ import hashlib
 import json
 import math
 import shutil
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -674,9 +675,9 @@ def dropper(model, params, **kw):
 '''
 
 
-def test_a_crashed_mavlink_run_is_a_failure_not_data(tmp_path, monkeypatch):
+def test_a_crashed_mavlink_run_is_a_failure_not_data(tmp_path, monkeypatch, request):
     """``--mavlink`` end to end: a controller (a plug-in, found through real distribution metadata)
-    that drops the vehicle from a few metres; the lockstep sim-vehicle child reports the crash over
+    that drops the vehicle from about a metre; the lockstep sim-vehicle child reports the crash over
     MAVLink, the flight's outcome says so, and the run is a failure: never averaged in."""
     site = tmp_path / "site"
     info = site / "qldrop-0.1.dist-info"
@@ -685,6 +686,7 @@ def test_a_crashed_mavlink_run_is_a_failure_not_data(tmp_path, monkeypatch):
     (info / "METADATA").write_text("Metadata-Version: 2.1\nName: qldrop\nVersion: 0.1\n")
     (info / "entry_points.txt").write_text("[quadlink.controllers]\ndropper = qldrop:dropper\n")
     monkeypatch.syspath_prepend(str(site))
+    request.addfinalizer(lambda: sys.modules.pop("qldrop", None))  # the plug-in's module goes too
     r = run_one(RunSpec("nominal", Variant("dropper", "dropper"), 0, 6.0, mavlink=True))
     assert not r.ok and r.outcome["status"] == "failed", (r.outcome, r.reason)
     assert "vehicle reported: Crash: impact" in r.reason  # the vehicle's own verdict, over MAVLink
