@@ -880,23 +880,15 @@ def _scaled_fly_wall(m: dict[str, Any]) -> float | None:
 
 
 def _lockstep_split(m: dict[str, Any], ping_pong_s: float) -> str:
-    """Where the lockstep flight's time goes, from the flight's own ``.tlog`` stamps (the companion
-    stamps a setpoint after its send and telemetry after its receive and framing): the round trip
-    and the rest of a cycle, and the wall time outside the trajectory (start and landing)."""
-    cps, rtt = m.get("cycles_per_s"), m.get("rtt_mean_us")
-    if not (
-        isinstance(cps, (int, float)) and cps > 0 and isinstance(rtt, (int, float)) and math.isfinite(rtt)
-    ):
+    """The lockstep flight's cycle against the ping-pong's, and the wall time outside the
+    trajectory (start and landing), from the flight's own ``.tlog`` figures."""
+    cps = m.get("cycles_per_s")
+    if not (isinstance(cps, (int, float)) and cps > 0):
         return ""
-    cycle = 1e6 / cps
     steps = FLIGHT_S * CONTROL_RATE
     text = (
-        f" Per cycle of the trajectory the loop takes {cycle:.0f} µs (the ping-pong's whole cycle: "
-        f"{ping_pong_s / steps * 1e6:.0f} µs). From a setpoint's stamp to the stamp of the telemetry "
-        f"that completes the next observation — the vehicle's parse, autopilot, physics and telemetry "
-        f"and two socket hops, while the companion does its post-send work (the step hook, .tlog) — "
-        f"averages {rtt:.0f} µs; from there to the next setpoint's stamp (decode, port, reference, "
-        f"controller, record, pack, send) the other {cycle - rtt:.0f} µs."
+        f" Per cycle of the trajectory the loop takes {1e6 / cps:.0f} µs, the ping-pong's whole cycle "
+        f"{ping_pong_s / steps * 1e6:.0f} µs."
     )
     wall, traj = m.get("fly_wall_s"), _trajectory_s(m)
     if isinstance(wall, (int, float)) and traj is not None and traj <= wall:

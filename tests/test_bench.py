@@ -136,8 +136,7 @@ def test_why_the_lockstep_flight_is_slow_is_split_from_its_tlog_figures():
     assert "need 5.0 s for the 25,000 cycles" in why
     assert "at its 3,125 cycles/s the 25,000 cycles take 8.0 s, 3.0 s more than the exchange" in why
     assert "with its start and landing the flight takes 10.0 s" in why
-    assert "the loop takes 320 µs (the ping-pong's whole cycle: 200 µs)" in why
-    assert "averages 200 µs; from there to the next setpoint's stamp" in why and "the other 120 µs" in why
+    assert "the loop takes 320 µs, the ping-pong's whole cycle 200 µs" in why
     assert "25,000 trajectory cycles take 8.0 s of its 10.0 s wall" in why and "the other 2.0 s are" in why
 
 
