@@ -16,10 +16,12 @@ Rows (each: the figure, its baseline measured now, their ratio, the target and m
   parse** of those messages in one process, no sockets (the floor of this stack);
 * **in-process run** — a 100 s thesis run per controller (``quadlink.loop.run`` on the in-process
   plant port, one core; ``--quick``: 10 s, scaled) against the **physics alone** (the same
-  ``Vehicle.step`` calls with a constant hover command), each the best of three; and one SMC run
-  timed part by part (:func:`inprocess_split`), which the *why* of a missed target quotes;
+  ``Vehicle.step`` calls with a constant hover command), each the best of three rounds in which
+  all of them take turns; and one SMC run timed part by part (:func:`inprocess_split`), which the
+  *why* of a missed target quotes;
 * **controller step** — one ``update`` per controller [µs] against **six networks evaluated in one
-  batched numpy call** (the shipped BP weights stacked over the channels);
+  batched numpy call** (the shipped BP weights stacked over the channels), each the best of five
+  rounds in which all of them take turns (a slow spell of the shared machine falls on all alike);
 * **training epoch** — seconds per BP and per LM epoch of ``gains.bp``/``gains.lm`` on
   ``--train-samples`` samples, against an **analytic-Jacobian LM epoch** in numpy on the same data
   (a 2-16-1 tanh network, 65 parameters: J in closed form, JᵀJ, one Cholesky solve and one trial
@@ -68,8 +70,8 @@ TARGET_INPROCESS_S = 1.6
 TARGET_STEP_SMC_US = 20.0
 TARGET_STEP_NN_US = 35.0
 TARGET_TRAIN_MIN = 30.0
-#: In-process runs and the physics baseline: the best of this many (the machine is shared; the
-#: fastest run is the one least disturbed, as ``timeit`` takes it).
+#: In-process runs and the physics baseline: the best of this many rounds (the machine is shared;
+#: the fastest run is the one least disturbed, as ``timeit`` takes it).
 REPEATS = 3
 
 
@@ -326,21 +328,10 @@ def mavlink_rows(m: dict[str, Any]) -> list[Row]:
 # ----------------------------------------------------------------------------- in-process runs
 
 
-def best_wall(fn: Any) -> float:
-    """Wall seconds of the fastest of :data:`REPEATS` calls of ``fn`` (no warm-up call: the
-    callers warm up with a short run, not a whole one)."""
-    best = math.inf
-    for _ in range(REPEATS):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
-
-
-def physics_alone(seconds: float) -> float:
-    """Wall seconds of ``seconds`` of the nominal vehicle's physics in 4 ms ``Vehicle.step`` calls
-    with a constant hover command (what an in-process run costs without any controller); the best
-    of :data:`REPEATS`."""
+def physics_alone(seconds: float) -> Any:
+    """A function flying ``seconds`` of the nominal vehicle's physics in 4 ms ``Vehicle.step`` calls
+    with a constant hover command (what an in-process run costs without any controller), on a
+    fresh vehicle each call (:data:`REPEATS` of them, built now: outside the timing)."""
     from quadlink.model import NominalModel
     from sim_vehicle.dynamics import Vehicle
     from sim_vehicle.params import SimConfig, VehicleParams
@@ -350,14 +341,14 @@ def physics_alone(seconds: float) -> float:
     v.step(u, 1.0 / CONTROL_RATE)  # JIT / cache warm-up
     n = int(round(seconds * CONTROL_RATE))
 
-    fresh = [Vehicle(VehicleParams(), SimConfig()) for _ in range(REPEATS)]  # built outside the timing
+    fresh = [Vehicle(VehicleParams(), SimConfig()) for _ in range(REPEATS)]
 
     def fly() -> None:
         v = fresh.pop()
         for _ in range(n):
             v.step(u, 1.0 / CONTROL_RATE)
 
-    return best_wall(fly)
+    return fly
 
 
 def controllers() -> list[str]:
@@ -371,20 +362,28 @@ def controllers() -> list[str]:
 
 def bench_inprocess(seconds: float) -> dict[str, Any]:
     """Wall seconds of a ``seconds`` in-process thesis run (nominal scenario) per controller, and of
-    the physics alone (each the best of :data:`REPEATS`); ``split``: the SMC run timed part by part
+    the physics alone: the best of :data:`REPEATS` rounds in which they take turns
+    (:func:`gains.bench_nets.time_us_rounds`); ``split``: the SMC run timed part by part
     (:func:`inprocess_split`)."""
+    from gains.bench_nets import time_us_rounds
     from gains.compare_variants import Variant
     from gains.scenarios import SCENARIOS
     from gains.sweep import RunSpec, fly_inprocess
 
     sc = SCENARIOS["nominal"]
-    out: dict[str, Any] = {"flight_seconds": seconds, "physics_s": physics_alone(seconds), "run_s": {}}
+    fns: dict[str, Any] = {_PHYSICS: physics_alone(seconds)}
     for c in controllers():
-        spec = RunSpec("nominal", Variant(c, c), 0, seconds, CONTROL_RATE)
         fly_inprocess(RunSpec("nominal", Variant(c, c), 0, 0.1, CONTROL_RATE), sc)  # warm-up
-        out["run_s"][c] = best_wall(lambda spec=spec: fly_inprocess(spec, sc))
+        spec = RunSpec("nominal", Variant(c, c), 0, seconds, CONTROL_RATE)
+        fns[c] = lambda spec=spec: fly_inprocess(spec, sc)
+    s = {name: us * 1e-6 for name, us in time_us_rounds(fns, 1, REPEATS, warm_up=False).items()}
+    out: dict[str, Any] = {"flight_seconds": seconds, "physics_s": s.pop(_PHYSICS), "run_s": s}
     out["split"] = inprocess_split(seconds)
     return out
+
+
+#: the physics baseline's name among the timed functions of :func:`bench_inprocess`
+_PHYSICS = "(physics alone)"
 
 
 #: The calls of an in-process step that :func:`inprocess_split` times: role → {method: part}.
@@ -508,13 +507,6 @@ def inprocess_rows(r: dict[str, Any]) -> list[Row]:
 # ----------------------------------------------------------------------------- controller step
 
 
-def _time_us(fn: Any, repeat: int) -> float:
-    """Best of 3 mean call times [µs] (the one timer, :func:`gains.bench_nets.time_us`)."""
-    from gains.bench_nets import time_us
-
-    return time_us(fn, repeat)
-
-
 def batched_bp(e: np.ndarray, edot: np.ndarray) -> Any:
     """A function evaluating the six channels' BP networks (2-16-16-1, shipped weights) at (e_i, ė_i)
     in one batched numpy computation: weights stacked over the channel axis, clip and normalise,
@@ -545,20 +537,24 @@ def batched_bp(e: np.ndarray, edot: np.ndarray) -> Any:
     return evaluate
 
 
-def batched_nets_us(repeat: int) -> float:
-    """[µs] per call of :func:`batched_bp`."""
-    return _time_us(batched_bp(np.full(6, 0.05), np.full(6, -0.1)), repeat)
+#: the batched-nets baseline's name among the timed functions of :func:`bench_controllers`
+_NETS = "(6 batched nets)"
+#: Rounds of the controller-step timing: each controller (and the baseline) is timed this many
+#: times, in turns, and its best round kept.
+STEP_ROUNDS = 5
 
 
 def bench_controllers(repeat: int) -> dict[str, Any]:
-    """One ``update`` [µs] per controller at a mid-circle state, and the batched-nets baseline."""
+    """One ``update`` [µs] per controller at a mid-circle state, and the batched-nets baseline,
+    timed in turns (:func:`gains.bench_nets.time_us_rounds`, :data:`STEP_ROUNDS` rounds)."""
+    from gains.bench_nets import time_us_rounds
     from gains.compare_variants import Variant, build
     from quadlink.reference import make_reference
 
     r = make_reference("thesis").sample(30.0)
     state = np.zeros(12)
     state[[0, 2, 4]] = np.asarray(r.pos) + 0.05
-    out: dict[str, Any] = {"step_us": {}}
+    fns: dict[str, Any] = {}
     for c in controllers():
         ctrl = build(Variant(c, c), CONTROL_RATE)
         t = [30.0]
@@ -567,12 +563,15 @@ def bench_controllers(repeat: int) -> dict[str, Any]:
             t[0] += 1.0 / CONTROL_RATE
             ctrl.update(t[0], state, r)
 
-        out["step_us"][c] = _time_us(step, repeat)
+        fns[c] = step
+    out: dict[str, Any] = {}
     try:
-        out["batched_nets_us"] = batched_nets_us(repeat)
+        fns[_NETS] = batched_bp(np.full(6, 0.05), np.full(6, -0.1))
     except (ValueError, OSError) as exc:
-        out["batched_nets_us"] = float("nan")
         out["batched_nets_note"] = str(exc).splitlines()[0]
+    us = time_us_rounds(fns, repeat, STEP_ROUNDS)
+    out["batched_nets_us"] = us.pop(_NETS, float("nan"))
+    out["step_us"] = us
     return out
 
 

@@ -28,15 +28,29 @@ from typing import Any
 import numpy as np
 
 
-def time_us(fn: Any, repeat: int) -> float:
-    fn()  # warm-up
-    best = float("inf")
-    for _ in range(3):
-        t0 = time.perf_counter()
-        for _ in range(repeat):
+def time_us_rounds(
+    fns: dict[str, Any], repeat: int, rounds: int = 3, warm_up: bool = True
+) -> dict[str, float]:
+    """Best mean call time [µs] of each function of ``fns`` over ``rounds`` rounds of ``repeat``
+    calls, the functions taking turns within each round: a slow spell of a shared machine (seconds
+    long) then falls on every function's rounds alike, not on all of one function's.  With
+    ``warm_up`` each function is called once first."""
+    if warm_up:
+        for fn in fns.values():
             fn()
-        best = min(best, (time.perf_counter() - t0) / repeat)
-    return best * 1e6
+    best = dict.fromkeys(fns, float("inf"))
+    for _ in range(rounds):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            for _ in range(repeat):
+                fn()
+            best[name] = min(best[name], (time.perf_counter() - t0) / repeat)
+    return {name: b * 1e6 for name, b in best.items()}
+
+
+def time_us(fn: Any, repeat: int) -> float:
+    """Best of 3 mean call times [µs] of ``fn`` (:func:`time_us_rounds` of one function)."""
+    return time_us_rounds({"fn": fn}, repeat)["fn"]
 
 
 def _torch_nets(method: str) -> list[Any]:

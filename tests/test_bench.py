@@ -291,3 +291,16 @@ def test_quick_bench_runs_every_part_and_writes_json_and_markdown(tmp_path, caps
     assert "quadlink bench --quick" in text and r["git"]["commit"][:12] in text and r["date_utc"] in text
     assert "| figure | measured | baseline (same run) | ratio | target | met | note |" in text
     assert "lockstep loop" in capsys.readouterr().out
+
+
+def test_timed_functions_take_turns_round_by_round():
+    from gains.bench_nets import time_us_rounds
+
+    calls: list[str] = []
+    fns = {"a": lambda: calls.append("a"), "b": lambda: calls.append("b")}
+    us = time_us_rounds(fns, repeat=2, rounds=3)
+    assert calls == ["a", "b"] + ["a", "a", "b", "b"] * 3  # warm-up, then the rounds in turns
+    assert set(us) == {"a", "b"} and all(v > 0 for v in us.values())
+    calls.clear()
+    time_us_rounds(fns, repeat=1, rounds=2, warm_up=False)
+    assert calls == ["a", "b", "a", "b"]
