@@ -878,27 +878,6 @@ def _scaled_fly_wall(m: dict[str, Any]) -> float | None:
     return float(wall) - traj + traj * scale
 
 
-def _lockstep_split(m: dict[str, Any], ping_pong_s: float) -> str:
-    """The lockstep flight's cycle against the ping-pong's, and the wall time outside the
-    trajectory (start and landing), from the flight's own ``.tlog`` figures."""
-    cps = m.get("cycles_per_s")
-    if not (isinstance(cps, (int, float)) and cps > 0):
-        return ""
-    steps = FLIGHT_S * CONTROL_RATE
-    text = (
-        f" Per cycle of the trajectory the loop takes {1e6 / cps:.0f} µs, the ping-pong's whole cycle "
-        f"{ping_pong_s / steps * 1e6:.0f} µs."
-    )
-    wall, traj = m.get("fly_wall_s"), _trajectory_s(m)
-    if isinstance(wall, (int, float)) and traj is not None and traj <= wall:
-        text += (
-            f" The flight's {m['cycles']:,} trajectory cycles take {traj:.1f} s of its {wall:.1f} s wall "
-            f"(as flown, unscaled); the other {wall - traj:.1f} s are the start (the vehicle process, "
-            f"heartbeat, configuration, arming, the pre-stream) and the landing."
-        )
-    return text
-
-
 def why_missed(report: dict[str, Any], rows: list[Row]) -> list[str]:
     """For each part with a missed target, one sentence of *why*, computed from this run's own
     figures (the floor each target sits on), never typed in."""
@@ -910,22 +889,23 @@ def why_missed(report: dict[str, Any], rows: list[Row]) -> list[str]:
         pp = steps / m["ping_pong"]["cycles_per_s"]
         out.append(
             f"**Lockstep flight.** Two Python processes exchanging the same MAVLink messages over UDP, "
-            f"with no controller and no physics, need {pp:.1f} s for the {FLIGHT_S * CONTROL_RATE:,.0f} "
-            f"cycles of a {FLIGHT_S:g} s flight (target {TARGET_FLIGHT_WALL_S:g} s). The flight adds the "
-            f"controller, the physics and the logs to each cycle, in series (lockstep: each side waits "
-            f"for the other)"
+            f"with no controller and no physics, need {pp:.1f} s for the {steps:,.0f} cycles of a "
+            f"{FLIGHT_S:g} s flight (target {TARGET_FLIGHT_WALL_S:g} s). The flight adds the controller, "
+            f"the physics and the logs to each cycle, in series (lockstep: each side waits for the other)"
             + (
                 f": at its {cps:,.0f} cycles/s the {steps:,.0f} cycles take {steps / cps:.1f} s, "
-                f"{steps / cps - pp:.1f} s more than the exchange alone"
+                f"{steps / cps - pp:.1f} s more than the exchange alone ({1e6 / cps:.0f} µs a cycle "
+                f"against the ping-pong's {pp / steps * 1e6:.0f} µs)"
                 if isinstance(cps := m.get("cycles_per_s"), (int, float)) and cps > 0
                 else ""
             )
             + (
-                f"; with its start and landing the flight takes {fly:.1f} s."
-                if isinstance(fly := _scaled_fly_wall(m), float)
+                f"; the flight's other {fly - steps / cps:.1f} s of wall ({fly:.1f} s in all) are its start "
+                f"(the vehicle process, heartbeat, configuration, arming, the pre-stream) and its landing, "
+                f"which do not grow with the flight."
+                if isinstance(fly := _scaled_fly_wall(m), float) and isinstance(cps, (int, float)) and cps > 0
                 else "."
             )
-            + _lockstep_split(m, pp)
         )
     r = report.get("inprocess")
     c = report.get("controllers")

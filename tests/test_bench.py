@@ -119,7 +119,7 @@ def test_rows_are_ratios_to_their_baselines_with_targets():
     assert "MISSED" in text
 
 
-def test_why_the_lockstep_flight_is_slow_is_split_from_its_tlog_figures():
+def test_why_the_lockstep_flight_misses_names_its_cycle_and_its_start():
     m = {
         "flight_seconds": 100.0,
         "fly_wall_s": 10.0,
@@ -135,9 +135,9 @@ def test_why_the_lockstep_flight_is_slow_is_split_from_its_tlog_figures():
     (why,) = bench.why_missed({"mavlink": m}, rows)
     assert "need 5.0 s for the 25,000 cycles" in why
     assert "at its 3,125 cycles/s the 25,000 cycles take 8.0 s, 3.0 s more than the exchange" in why
-    assert "with its start and landing the flight takes 10.0 s" in why
-    assert "the loop takes 320 µs, the ping-pong's whole cycle 200 µs" in why
-    assert "25,000 trajectory cycles take 8.0 s of its 10.0 s wall" in why and "the other 2.0 s are" in why
+    assert "(320 µs a cycle against the ping-pong's 200 µs)" in why
+    # 10 s of wall, 24,999 cycle intervals at 3125/s = 8.0 s of trajectory: 2.0 s of start and landing
+    assert "the flight's other 2.0 s of wall (10.0 s in all) are its start" in why
 
 
 def test_a_short_lockstep_flight_scales_its_trajectory_not_its_start():
