@@ -7,11 +7,11 @@ Rows (each: the figure, its baseline measured now, their ratio, the target and m
 
 * **lockstep flight** — a ``quadlink demo`` flight of the thesis trajectory (SMC, 250 Hz, lockstep
   ``sim-vehicle`` child, real UDP on 127.0.0.1, flight log and ``.tlog`` on): the fly's wall time
-  for 100 s of flight (``--quick``: 10 s, scaled ×10) and its cycles per second (from the
-  ``.tlog`` stamps of the flight phase), against a **Python UDP ping-pong** of the same messages
-  between two processes (SET_ACTUATOR_CONTROL_TARGET up; ATTITUDE, ATTITUDE_QUATERNION,
+  for 100 s of flight (``--quick``: 10 s, its trajectory scaled ×10) and its cycles per second
+  (from the ``.tlog`` stamps of the flight phase), against a **Python UDP ping-pong** of the same
+  messages between two processes (SET_ACTUATOR_CONTROL_TARGET up; ATTITUDE, ATTITUDE_QUATERNION,
   LOCAL_POSITION_NED down, packed and parsed with pymavlink) — the floor of a two-process Python
-  lockstep loop;
+  lockstep loop; three rounds of flight, ping-pong and raw floor in turns, the fastest of each;
 * **lockstep loop / raw** — the same flight's cycles per second against **raw pymavlink pack +
   parse** of those messages in one process, no sockets (the floor of this stack);
 * **in-process run** — a 100 s thesis run per controller (``quadlink.loop.run`` on the in-process
@@ -265,9 +265,9 @@ def udp_ping_pong(cycles: int) -> dict[str, Any]:
     return {"cycles_per_s": rate, "cycles": cycles}
 
 
-def bench_mavlink(seconds: float) -> dict[str, Any]:
-    """A ``quadlink demo`` flight of ``seconds`` (SMC, lockstep, 250 Hz, logs and .tlog on), the
-    UDP ping-pong and the raw floor."""
+def _lockstep_flight(seconds: float) -> dict[str, Any]:
+    """One ``quadlink demo`` flight of ``seconds`` (SMC, lockstep, 250 Hz, logs and .tlog on): its
+    .tlog loop figures (:func:`loop_stats`) and wall time; RuntimeError if it did not complete."""
     from gains.sweep import demo_args
     from quadlink.demo import demo
 
@@ -277,13 +277,27 @@ def bench_mavlink(seconds: float) -> dict[str, Any]:
         if result.exit_code != 0:
             raise RuntimeError(f"MAVLink flight failed: {result.message}")
         stats = loop_stats(read_tlog(Path(tmp) / "flight.tlog"))
-    n = min(stats["cycles"], 5000)
+    stats["fly_wall_s"] = result.wall_time
+    return stats
+
+
+def bench_mavlink(seconds: float) -> dict[str, Any]:
+    """:data:`REPEATS` rounds of a lockstep flight of ``seconds`` (:func:`_lockstep_flight`), the UDP
+    ping-pong and the raw floor, in turns; the fastest flight (by wall time) with its figures, the
+    fastest ping-pong and the fastest raw floor."""
+    flights, pongs, raws = [], [], []
+    for _ in range(REPEATS):
+        flights.append(_lockstep_flight(seconds))
+        n = min(flights[-1]["cycles"], 5000)
+        pongs.append(udp_ping_pong(n))
+        raws.append(raw_pack_parse(n))
+    stats = min(flights, key=lambda f: f["fly_wall_s"])
     stats.update(
         flight_seconds=seconds,
         controller="smc",
-        fly_wall_s=result.wall_time,
-        raw=raw_pack_parse(n),
-        ping_pong=udp_ping_pong(n),
+        flights=len(flights),
+        raw=max(raws, key=lambda r: r["cycles_per_s"]),
+        ping_pong=max(pongs, key=lambda r: r["cycles_per_s"]),
     )
     return stats
 

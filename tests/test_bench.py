@@ -273,6 +273,7 @@ def test_quick_bench_runs_every_part_and_writes_json_and_markdown(tmp_path, caps
         p["compiled_steps_per_s"] / p["python_steps_per_s"]
     )
     assert m["cycles_per_s"] > 50 and m["raw"]["cycles_per_s"] > 0 and m["ping_pong"]["cycles_per_s"] > 0
+    assert m["flights"] == bench.REPEATS  # the fastest of three flights
     assert set(r["inprocess"]["run_s"]) >= {"smc", "asmc"} and r["inprocess"]["physics_s"] > 0
     split = r["inprocess"]["split"]
     assert split["steps"] == 500 and split["controller"] == "smc"  # 2 s at 250 Hz
