@@ -17,7 +17,7 @@ Rows (each: the figure, its baseline measured now, their ratio, the target and m
 * **in-process run** — a 100 s thesis run per controller (``quadlink.loop.run`` on the in-process
   plant port, one core; ``--quick``: 10 s, scaled) against the **physics alone** (the same
   ``Vehicle.step`` calls with a constant hover command), each the best of three rounds in which
-  all of them take turns; and one SMC run timed part by part (:func:`inprocess_split`), which the
+  all of them take turns; and one SMC run timed part by part (:func:`timed_run`), which the
   *why* of a missed target quotes;
 * **controller step** — one ``update`` per controller [µs] against **six networks evaluated in one
   batched numpy call** (the shipped BP weights stacked over the channels), each the best of five
@@ -378,7 +378,7 @@ def bench_inprocess(seconds: float) -> dict[str, Any]:
     """Wall seconds of a ``seconds`` in-process thesis run (nominal scenario) per controller, and of
     the physics alone: the best of :data:`REPEATS` rounds in which they take turns
     (:func:`gains.bench_nets.time_us_rounds`); ``split``: the SMC run timed part by part
-    (:func:`inprocess_split`)."""
+    (:func:`timed_run`), a turn of its own in each round, the round with the shortest span."""
     from gains.bench_nets import time_us_rounds
     from gains.compare_variants import Variant
     from gains.scenarios import SCENARIOS
@@ -390,17 +390,19 @@ def bench_inprocess(seconds: float) -> dict[str, Any]:
         fly_inprocess(RunSpec("nominal", Variant(c, c), 0, 0.1, CONTROL_RATE), sc)  # warm-up
         spec = RunSpec("nominal", Variant(c, c), 0, seconds, CONTROL_RATE)
         fns[c] = lambda spec=spec: fly_inprocess(spec, sc)
+    fns[_SPLIT], splits = timed_run(seconds)
     s = {name: us * 1e-6 for name, us in time_us_rounds(fns, 1, REPEATS, warm_up=False).items()}
+    del s[_SPLIT]
     out: dict[str, Any] = {"flight_seconds": seconds, "physics_s": s.pop(_PHYSICS), "run_s": s}
-    out["split"] = inprocess_split(seconds)
+    out["split"] = min(splits, key=lambda x: x["total_us"])  # the least disturbed of the timed runs
     return out
 
 
-#: the physics baseline's name among the timed functions of :func:`bench_inprocess`
-_PHYSICS = "(physics alone)"
+#: the physics baseline's and the timed run's names among the functions of :func:`bench_inprocess`
+_PHYSICS, _SPLIT = "(physics alone)", "(smc, timed part by part)"
 
 
-#: The calls of an in-process step that :func:`inprocess_split` times: role → {method: part}.
+#: The calls of an in-process step that :func:`timed_run` times: role → {method: part}.
 SPLIT_CALLS: dict[str, dict[str, str]] = {
     "reference": {"sample": "reference"},
     "controller": {"update": "controller"},
@@ -455,25 +457,25 @@ def split_us(spent: dict[str, float], steps: int) -> dict[str, float]:
     return us
 
 
-def inprocess_split(seconds: float, controller: str = "smc") -> dict[str, Any]:
-    """Where one in-process control step's time goes: a ``seconds`` nominal run of ``controller``
-    through ``quadlink.loop.run`` with each part's calls timed — the reference's ``sample``, the
-    controller's ``update``, the record's ``append``, the port's ``actuate`` (the vehicle's autopilot
-    and physics) and ``observe``, and the run's step hook — in µs per step (:func:`split_us`); the
-    run with the shortest span of :data:`REPEATS` (the machine is shared).  ``total_us``: that
-    span per step, to hold against the untimed run's row."""
+def timed_run(seconds: float, controller: str = "smc") -> tuple[Any, list[dict[str, Any]]]:
+    """A function flying a ``seconds`` nominal run of ``controller`` through ``quadlink.loop.run``
+    with each part's calls timed — the reference's ``sample``, the controller's ``update``, the
+    record's ``append``, the port's ``actuate`` (the vehicle's autopilot and physics) and
+    ``observe``, and the run's step hook — and the list each call appends its split to:
+    {"controller", "steps", "total_us": the span from the first timed call to the last per step,
+    "us_per_step": :func:`split_us`}."""
     from gains.compare_variants import Variant
     from gains.scenarios import SCENARIOS
     from gains.sweep import RunSpec, fly_inprocess
 
     sc = SCENARIOS["nominal"]
     spec = RunSpec("nominal", Variant(controller, controller), 0, seconds, CONTROL_RATE)
-    fly_inprocess(RunSpec("nominal", Variant(controller, controller), 0, 0.1, CONTROL_RATE), sc)  # warm-up
-    best: dict[str, Any] | None = None
-    for _ in range(REPEATS):
+    splits: list[dict[str, Any]] = []
+
+    def fly() -> None:
         spent = new_spent()
 
-        def wrap(role: str, obj: Any, spent: dict[str, float] = spent) -> Any:
+        def wrap(role: str, obj: Any) -> Any:
             if role == "hook":
                 return _timer(obj, "hook", spent)
             return _Timed(obj, SPLIT_CALLS[role], spent)
@@ -481,15 +483,16 @@ def inprocess_split(seconds: float, controller: str = "smc") -> dict[str, Any]:
         rec, _, _ = fly_inprocess(spec, sc, wrap=wrap)
         steps = len(rec)
         total = (spent["end"] - spent["start"]) / steps * 1e6
-        if best is None or total < best["total_us"]:
-            best = {
+        splits.append(
+            {
                 "controller": controller,
                 "steps": steps,
                 "total_us": total,
                 "us_per_step": split_us(spent, steps),
             }
-    assert best is not None
-    return best
+        )
+
+    return fly, splits
 
 
 def inprocess_rows(r: dict[str, Any]) -> list[Row]:
@@ -945,8 +948,8 @@ def why_missed(report: dict[str, Any], rows: list[Row]) -> list[str]:
             untimed = r.get("run_s", {}).get(who_split)
             against = f", against {untimed * scale / steps * 1e6:.0f} µs untimed" if untimed else ""
             tail = (
-                f". Timed part by part (the fastest of {REPEATS} timed runs: {split['total_us']:.0f} µs "
-                f"per step{against}), one {who_split.upper()} step of the loop spends "
+                f". Timed part by part (the fastest of {REPEATS} timed runs, one in each round of the "
+                f"untimed ones: {split['total_us']:.0f} µs per step{against}), one {who_split.upper()} step of the loop spends "
                 f"{us['actuate']:.0f} µs in the vehicle's autopilot and physics (the port's actuate; "
                 f"the physics alone, measured apart: {phys / steps * 1e6:.0f} µs), {us['controller']:.0f} µs "
                 f"in the controller{alone}, {us['reference']:.0f} µs in the reference, {us['record']:.0f} µs "

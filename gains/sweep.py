@@ -179,7 +179,7 @@ def fly_inprocess(
 
     ``wrap(role, obj)``, when given, returns what the run uses in place of each of its parts (role
     "reference", "controller", "port", "record" or "hook"): the benchmark's timing proxies
-    (:func:`gains.bench.inprocess_split`)."""
+    (:func:`gains.bench.timed_run`)."""
     from quadlink.loop import run
     from quadlink.record import FlightRecord, capacity_for
     from quadlink.reference import make_reference

@@ -223,7 +223,7 @@ def test_why_missed_is_computed_from_the_run():
     assert "takes 0.80 s" in why[0] and "(32 µs per control step" in why[0] and "leaves 16 µs" in why[0]
     assert "takes 36 µs against the 35 µs target" in why[1]
     # the split of the SMC run's step, part by part, beside the untimed run (3 s / 100 s: 120 µs a step)
-    assert "(the fastest of 3 timed runs: 100 µs per step, against 120 µs untimed)" in why[0]
+    assert "one in each round of the untimed ones: 100 µs per step, against 120 µs untimed)" in why[0]
     assert "41 µs in the vehicle's autopilot and physics (the port's actuate; the physics alone" in why[0]
     assert "measured apart: 32 µs), 33 µs in the controller (its step alone" in why[0]
     assert "tight loop: 30 µs), 9 µs in the reference, 8 µs in the record, 4 µs in the run's" in why[0]
