@@ -949,7 +949,8 @@ def why_missed(report: dict[str, Any], rows: list[Row]) -> list[str]:
             against = f", against {untimed * scale / steps * 1e6:.0f} µs untimed" if untimed else ""
             tail = (
                 f". Timed part by part (the fastest of {REPEATS} timed runs, one in each round of the "
-                f"untimed ones: {split['total_us']:.0f} µs per step{against}), one {who_split.upper()} step of the loop spends "
+                f"untimed ones: {split['total_us']:.0f} µs per step{against}), one {who_split.upper()} "
+                f"step of the loop spends "
                 f"{us['actuate']:.0f} µs in the vehicle's autopilot and physics (the port's actuate; "
                 f"the physics alone, measured apart: {phys / steps * 1e6:.0f} µs), {us['controller']:.0f} µs "
                 f"in the controller{alone}, {us['reference']:.0f} µs in the reference, {us['record']:.0f} µs "
