@@ -895,6 +895,18 @@ def _scaled_fly_wall(m: dict[str, Any]) -> float | None:
     return float(wall) - traj + traj * scale
 
 
+def _asmc_step_why(c: dict[str, Any], rows: list[Row]) -> str:
+    """When the ASMC step misses its target: what it adds to the SMC step (the six gains' update)."""
+    smc, asmc = c["step_us"].get("smc"), c["step_us"].get("asmc")
+    missed = any(r.part == "controllers" and r.met is False and r.name.endswith(", asmc") for r in rows)
+    if not (missed and isinstance(smc, (int, float)) and isinstance(asmc, (int, float))):
+        return ""
+    return (
+        f" The ASMC step ({asmc:.1f} µs against {TARGET_STEP_SMC_US:g}) is the SMC step ({smc:.1f} µs) "
+        f"and the six gains' adaptation (Eq. 4.71/4.79), {asmc - smc:.1f} µs more."
+    )
+
+
 def why_missed(report: dict[str, Any], rows: list[Row]) -> list[str]:
     """For each part with a missed target, one sentence of *why*, computed from this run's own
     figures (the floor each target sits on), never typed in."""
@@ -980,6 +992,7 @@ def why_missed(report: dict[str, Any], rows: list[Row]) -> list[str]:
                 if smc and math.isfinite(smc)
                 else "."
             )
+            + _asmc_step_why(c, rows)
         )
     t = report.get("train")
     if "train" in missed and isinstance(t, dict) and t.get("training_jobs") and t.get("training_report"):

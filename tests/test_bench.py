@@ -221,7 +221,7 @@ def test_why_missed_is_computed_from_the_run():
     assert len(why) == 2  # no MAVLink part in this report
     # 0.8 s of physics per 100 s = 32 µs of the 25,000 steps; (1.2 − 0.8) s / 25,000 = 16 µs left
     assert "takes 0.80 s" in why[0] and "(32 µs per control step" in why[0] and "leaves 16 µs" in why[0]
-    assert "takes 36 µs against the 35 µs target" in why[1]
+    assert "takes 36 µs against the 35 µs target" in why[1] and "ASMC step" not in why[1]  # not in the report
     # the split of the SMC run's step, part by part, beside the untimed run (3 s / 100 s: 120 µs a step)
     assert "one in each round of the untimed ones: 100 µs per step, against 120 µs untimed)" in why[0]
     assert "41 µs in the vehicle's autopilot and physics (the port's actuate; the physics alone" in why[0]
@@ -230,6 +230,16 @@ def test_why_missed_is_computed_from_the_run():
     assert "2 µs in observe and 3 µs between these calls (the loop and the timers)" in why[0]
     met = bench.inprocess_rows({"flight_seconds": 100.0, "physics_s": 0.5, "run_s": {"smc": 1.0}})
     assert bench.why_missed({"inprocess": {}}, met) == []  # nothing missed: nothing to explain
+
+
+def test_why_the_asmc_step_misses_is_its_adaptation():
+    c = {"step_us": {"smc": 17.5, "asmc": 21.0, "almsmc": 40.0}, "batched_nets_us": 22.0}
+    (why,) = bench.why_missed({"controllers": c}, bench.controller_rows(c))
+    assert "The ASMC step (21.0 µs against 20) is the SMC step (17.5 µs) and the six gains'" in why
+    assert "adaptation (Eq. 4.71/4.79), 3.5 µs more." in why
+    c["step_us"]["asmc"] = 19.0  # met: nothing to explain about it
+    (why,) = bench.why_missed({"controllers": c}, bench.controller_rows(c))
+    assert "ASMC step" not in why
 
 
 def test_why_the_training_target_is_missed_comes_from_the_reports():
