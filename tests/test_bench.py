@@ -119,17 +119,25 @@ def test_rows_are_ratios_to_their_baselines_with_targets():
     assert "MISSED" in text
 
 
-def test_why_the_lockstep_flight_misses_names_its_cycle_and_its_start():
-    m = {
+def _lockstep_report(**figures: float) -> dict[str, object]:
+    """A bench report's lockstep part: a 100 s flight of 10 s wall at 3125 cycles/s, unless given."""
+    m: dict[str, object] = {
         "flight_seconds": 100.0,
         "fly_wall_s": 10.0,
         "cycles": 25_000,
-        "cycles_per_s": 3125.0,  # 320 µs a cycle
-        "rtt_mean_us": 200.0,
-        "rtt_us": {"p50": 190.0, "p90": 250.0, "p99": 400.0},
-        "raw": {"cycles_per_s": 12_000.0},
-        "ping_pong": {"cycles_per_s": 5000.0},
+        "cycles_per_s": 3125.0,
     }
+    m.update(figures)
+    m.update(
+        rtt_us={"p50": 190.0, "p90": 250.0, "p99": 400.0},
+        raw={"cycles_per_s": 12_000.0},
+        ping_pong={"cycles_per_s": 5000.0},
+    )
+    return m
+
+
+def test_why_the_lockstep_flight_misses_names_its_cycle_and_its_start():
+    m = _lockstep_report()  # 320 µs a cycle
     rows = bench.mavlink_rows(m)
     assert [r.met for r in rows] == [False, False]  # 10 s > 8 s; 3125 / 12000 = 0.26 < 0.3
     (why,) = bench.why_missed({"mavlink": m}, rows)
@@ -141,15 +149,8 @@ def test_why_the_lockstep_flight_misses_names_its_cycle_and_its_start():
 
 
 def test_a_short_lockstep_flight_scales_its_trajectory_not_its_start():
-    m = {
-        "flight_seconds": 10.0,
-        "fly_wall_s": 3.0,
-        "cycles": 2_501,
-        "cycles_per_s": 2500.0,  # the trajectory: 1.0 s; start and landing: 2.0 s
-        "rtt_us": {"p50": 190.0, "p99": 400.0},
-        "raw": {"cycles_per_s": 12_000.0},
-        "ping_pong": {"cycles_per_s": 5000.0},
-    }
+    # the trajectory: 2500 intervals at 2500 cycles/s = 1.0 s; start and landing: 2.0 s
+    m = _lockstep_report(flight_seconds=10.0, fly_wall_s=3.0, cycles=2_501, cycles_per_s=2500.0)
     wall = bench.mavlink_rows(m)[0]
     assert wall.value == pytest.approx(2.0 + 10 * 1.0) and "its trajectory scaled ×10" in wall.note
 
