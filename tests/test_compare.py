@@ -7,6 +7,7 @@ import copy
 import hashlib
 import json
 import math
+import re
 import shutil
 import sys
 from pathlib import Path
@@ -426,7 +427,11 @@ def test_render_from_a_committed_run_directory(fronts_run, tmp_path):
     text = page.read_text()
     assert "old" not in text and "| SMC | k_scale |" in text and "RMSE x true / measured" in text
     assert text.startswith("# intro stays") and "discussion stays" in text
-    assert (out / "summary.md").read_text() == before  # rendering is a pure function of summary.json
+    # rendering is a pure function of summary.json, but for the time of the analysis it records
+    after = (out / "summary.md").read_text()
+    analysed = re.compile(r"^(Analysed .*), \d{4}-\d\d-\d\d \d\d:\d\d UTC", re.M)
+    assert analysed.search(before) and analysed.search(after)
+    assert analysed.sub(r"\1, <date> UTC", after) == analysed.sub(r"\1, <date> UTC", before)
 
 
 def _summary_of(argv: list[str], out: Path) -> dict:
