@@ -70,8 +70,9 @@ TARGET_INPROCESS_S = 1.6
 TARGET_STEP_SMC_US = 20.0
 TARGET_STEP_NN_US = 35.0
 TARGET_TRAIN_MIN = 30.0
-#: In-process runs and the physics baseline: the best of this many rounds (the machine is shared;
-#: the fastest run is the one least disturbed, as ``timeit`` takes it).
+#: Rounds of the in-process runs (with the physics alone and the timed run) and of the lockstep
+#: flight (with the ping-pong and the raw floor): the best of this many (the machine is shared; the
+#: fastest run is the one least disturbed, as ``timeit`` takes it).
 REPEATS = 3
 
 
@@ -161,7 +162,6 @@ def loop_stats(messages: list[tuple[float, Any]], companion_compid: int = 191) -
         "cycles": len(sends),
         "cycles_per_s": (len(sends) - 1) / span,
         "rtt_us": {k: v * 1e6 for k, v in _percentiles(r).items()},
-        "rtt_mean_us": float(r.mean()) * 1e6 if r.size else math.nan,
         "rtt_samples": int(r.size),
     }
 
@@ -283,8 +283,8 @@ def _lockstep_flight(seconds: float) -> dict[str, Any]:
 
 def bench_mavlink(seconds: float) -> dict[str, Any]:
     """:data:`REPEATS` rounds of a lockstep flight of ``seconds`` (:func:`_lockstep_flight`), the UDP
-    ping-pong and the raw floor, in turns; the fastest flight (by wall time) with its figures, the
-    fastest ping-pong and the fastest raw floor."""
+    ping-pong and the raw floor, in turns; the flight with the shortest wall time with its own loop
+    figures (both lockstep rows are of that one flight), the fastest ping-pong and raw floor."""
     flights, pongs, raws = [], [], []
     for _ in range(REPEATS):
         flights.append(_lockstep_flight(seconds))
@@ -342,10 +342,10 @@ def mavlink_rows(m: dict[str, Any]) -> list[Row]:
 # ----------------------------------------------------------------------------- in-process runs
 
 
-def physics_alone(seconds: float) -> Any:
+def physics_alone(seconds: float, calls: int) -> Any:
     """A function flying ``seconds`` of the nominal vehicle's physics in 4 ms ``Vehicle.step`` calls
     with a constant hover command (what an in-process run costs without any controller), on a
-    fresh vehicle each call (:data:`REPEATS` of them, built now: outside the timing)."""
+    fresh vehicle each of its ``calls`` calls (built now: outside the timing)."""
     from quadlink.model import NominalModel
     from sim_vehicle.dynamics import Vehicle
     from sim_vehicle.params import SimConfig, VehicleParams
@@ -355,7 +355,7 @@ def physics_alone(seconds: float) -> Any:
     v.step(u, 1.0 / CONTROL_RATE)  # JIT / cache warm-up
     n = int(round(seconds * CONTROL_RATE))
 
-    fresh = [Vehicle(VehicleParams(), SimConfig()) for _ in range(REPEATS)]
+    fresh = [Vehicle(VehicleParams(), SimConfig()) for _ in range(calls)]
 
     def fly() -> None:
         v = fresh.pop()
@@ -385,7 +385,7 @@ def bench_inprocess(seconds: float) -> dict[str, Any]:
     from gains.sweep import RunSpec, fly_inprocess
 
     sc = SCENARIOS["nominal"]
-    fns: dict[str, Any] = {_PHYSICS: physics_alone(seconds)}
+    fns: dict[str, Any] = {_PHYSICS: physics_alone(seconds, REPEATS)}
     for c in controllers():
         fly_inprocess(RunSpec("nominal", Variant(c, c), 0, 0.1, CONTROL_RATE), sc)  # warm-up
         spec = RunSpec("nominal", Variant(c, c), 0, seconds, CONTROL_RATE)
@@ -393,7 +393,9 @@ def bench_inprocess(seconds: float) -> dict[str, Any]:
     fns[_SPLIT], splits = timed_run(seconds)
     s = {name: us * 1e-6 for name, us in time_us_rounds(fns, 1, REPEATS, warm_up=False).items()}
     del s[_SPLIT]
-    out: dict[str, Any] = {"flight_seconds": seconds, "physics_s": s.pop(_PHYSICS), "run_s": s}
+    out: dict[str, Any] = {
+        "flight_seconds": seconds, "rounds": REPEATS, "physics_s": s.pop(_PHYSICS), "run_s": s,
+    }  # fmt: skip
     out["split"] = min(splits, key=lambda x: x["total_us"])  # the least disturbed of the timed runs
     return out
 
@@ -565,7 +567,7 @@ def bench_controllers(repeat: int) -> dict[str, Any]:
     """One ``update`` [µs] per controller at a mid-circle state, and the batched-nets baseline,
     timed in turns (:func:`gains.bench_nets.time_us_rounds`, :data:`STEP_ROUNDS` rounds)."""
     from gains.bench_nets import time_us_rounds
-    from gains.compare_variants import Variant, build
+    from gains.compare_variants import Variant, build, variant_params
     from quadlink.reference import make_reference
 
     r = make_reference("thesis").sample(30.0)
@@ -589,6 +591,9 @@ def bench_controllers(repeat: int) -> dict[str, Any]:
     us = time_us_rounds(fns, repeat, STEP_ROUNDS)
     out["batched_nets_us"] = us.pop(_NETS, float("nan"))
     out["step_us"] = us
+    out["rounds"] = STEP_ROUNDS
+    if "asmc" in us:
+        out["asmc_law"] = variant_params(Variant("asmc", "asmc"), CONTROL_RATE).asmc.law
     return out
 
 
@@ -895,15 +900,25 @@ def _scaled_fly_wall(m: dict[str, Any]) -> float | None:
     return float(wall) - traj + traj * scale
 
 
+#: What ASMC's adaptive laws are called in the *why* (``[asmc] law`` of the controller parameters).
+_ASMC_LAWS = {
+    "tracking": "the leakage law k̄' = −ζ1·k̄ + ζ2·|s| of the digital preset",
+    "thesis": "Eq. 4.71/4.79",
+}
+
+
 def _asmc_step_why(c: dict[str, Any], rows: list[Row]) -> str:
-    """When the ASMC step misses its target: what it adds to the SMC step (the six gains' update)."""
+    """When the ASMC step misses its target: what it adds to the SMC step (the six gains' update,
+    by the law the benchmarked ASMC flies: ``c["asmc_law"]``)."""
     smc, asmc = c["step_us"].get("smc"), c["step_us"].get("asmc")
     missed = any(r.part == "controllers" and r.met is False and r.name.endswith(", asmc") for r in rows)
     if not (missed and isinstance(smc, (int, float)) and isinstance(asmc, (int, float))):
         return ""
+    law = c.get("asmc_law")
+    by = f" by {_ASMC_LAWS.get(law, law)}" if law else ""
     return (
-        f" The ASMC step ({asmc:.1f} µs against {TARGET_STEP_SMC_US:g}) is the SMC step ({smc:.1f} µs) "
-        f"and the six gains' adaptation (Eq. 4.71/4.79), {asmc - smc:.1f} µs more."
+        f"**ASMC step.** {asmc:.1f} µs against {TARGET_STEP_SMC_US:g} µs: the SMC step ({smc:.1f} µs) and "
+        f"the adaptation of the six gains{by}, {asmc - smc:.1f} µs more."
     )
 
 
@@ -958,10 +973,17 @@ def why_missed(report: dict[str, Any], rows: list[Row]) -> list[str]:
                 else ""
             )
             untimed = r.get("run_s", {}).get(who_split)
-            against = f", against {untimed * scale / steps * 1e6:.0f} µs untimed" if untimed else ""
+            total = split["total_us"]
+            against = ""
+            if untimed:
+                u = untimed * scale / steps * 1e6
+                against = (
+                    f", {100 * (total / u - 1):+.0f} % against the untimed run's {u:.0f} µs: the timing "
+                    f"itself (the timers, their effect on the caches) is in the parts below"
+                )
             tail = (
-                f". Timed part by part (the fastest of {REPEATS} timed runs, one in each round of the "
-                f"untimed ones: {split['total_us']:.0f} µs per step{against}), one {who_split.upper()} "
+                f". Timed part by part (the fastest of {r.get('rounds', REPEATS)} timed runs, one in each "
+                f"round of the untimed ones: {total:.0f} µs per step{against}), one {who_split.upper()} "
                 f"step of the loop spends "
                 f"{us['actuate']:.0f} µs in the vehicle's autopilot and physics (the port's actuate; "
                 f"the physics alone, measured apart: {phys / steps * 1e6:.0f} µs), {us['controller']:.0f} µs "
@@ -992,8 +1014,9 @@ def why_missed(report: dict[str, Any], rows: list[Row]) -> list[str]:
                 if smc and math.isfinite(smc)
                 else "."
             )
-            + _asmc_step_why(c, rows)
         )
+    if "controllers" in missed and isinstance(c, dict) and (asmc_why := _asmc_step_why(c, rows)):
+        out.append(asmc_why)
     t = report.get("train")
     if "train" in missed and isinstance(t, dict) and t.get("training_jobs") and t.get("training_report"):
         jobs = t["training_jobs"]

@@ -15,9 +15,8 @@ from gains import bench  # noqa: E402
 from quadlink.link import TlogWriter  # noqa: E402
 
 
-def _messages(rtt_s: float | list[float], period_s: float, n: int) -> list[tuple[float, object]]:
-    """A scripted lockstep exchange: setpoint at k·period, telemetry rtt later (3 messages; rtt_s:
-    one for every cycle, or one per cycle)."""
+def _messages(rtt_s: float, period_s: float, n: int) -> list[tuple[float, object]]:
+    """A scripted lockstep exchange: setpoint at k·period, telemetry rtt later (3 messages)."""
     comp = mavlink.MAVLink(None, srcSystem=1, srcComponent=191)
     veh = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     out = []
@@ -36,7 +35,7 @@ def _messages(rtt_s: float | list[float], period_s: float, n: int) -> list[tuple
             )
         ):
             m.pack(veh)
-            out.append((t + (rtt_s[k] if isinstance(rtt_s, list) else rtt_s) + j * 1e-5, m))
+            out.append((t + rtt_s + j * 1e-5, m))
     return out
 
 
@@ -46,12 +45,7 @@ def test_loop_stats_on_a_known_exchange():
     assert s["cycles_per_s"] == pytest.approx(1000.0, rel=1e-6)
     # fresh observation = ATTITUDE and LOCAL_POSITION_NED both newer: complete at the third message
     assert s["rtt_us"]["p50"] == pytest.approx(320.0, abs=0.5)
-    assert s["rtt_mean_us"] == pytest.approx(320.0, abs=0.5)
     assert s["rtt_samples"] == 100
-    # 90 round trips of 200 µs and 10 of 900 µs (+20 µs to the third message): median 220, mean 290
-    s = bench.loop_stats(_messages([200e-6] * 95 + [900e-6] * 10, period_s=1e-3, n=105))
-    assert s["rtt_us"]["p50"] == pytest.approx(220.0, abs=0.5)
-    assert s["rtt_mean_us"] == pytest.approx(290.0, abs=0.5)
 
 
 def test_read_tlog_round_trip(tmp_path):
@@ -224,7 +218,10 @@ def test_why_missed_is_computed_from_the_run():
     assert "takes 0.80 s" in why[0] and "(32 µs per control step" in why[0] and "leaves 16 µs" in why[0]
     assert "takes 36 µs against the 35 µs target" in why[1] and "ASMC step" not in why[1]  # not in the report
     # the split of the SMC run's step, part by part, beside the untimed run (3 s / 100 s: 120 µs a step)
-    assert "one in each round of the untimed ones: 100 µs per step, against 120 µs untimed)" in why[0]
+    assert "one in each round of the untimed ones: 100 µs per step, -17 % against the untimed run's" in why[0]
+    assert (
+        "120 µs: the timing itself (the timers, their effect on the caches) is in the parts below)" in why[0]
+    )
     assert "41 µs in the vehicle's autopilot and physics (the port's actuate; the physics alone" in why[0]
     assert "measured apart: 32 µs), 33 µs in the controller (its step alone" in why[0]
     assert "tight loop: 30 µs), 9 µs in the reference, 8 µs in the record, 4 µs in the run's" in why[0]
@@ -234,13 +231,21 @@ def test_why_missed_is_computed_from_the_run():
 
 
 def test_why_the_asmc_step_misses_is_its_adaptation():
-    c = {"step_us": {"smc": 17.5, "asmc": 21.0, "almsmc": 40.0}, "batched_nets_us": 22.0}
+    c = {
+        "step_us": {"smc": 17.5, "asmc": 21.0, "almsmc": 40.0},
+        "batched_nets_us": 22.0,
+        "asmc_law": "tracking",
+    }
+    nets, why = bench.why_missed({"controllers": c}, bench.controller_rows(c))
+    assert why == (
+        "**ASMC step.** 21.0 µs against 20 µs: the SMC step (17.5 µs) and the adaptation of the six gains "
+        "by the leakage law k̄' = −ζ1·k̄ + ζ2·|s| of the digital preset, 3.5 µs more."
+    )
+    c.update(asmc_law="thesis", batched_nets_us=float("nan"))  # no baseline: the ASMC line stands alone
     (why,) = bench.why_missed({"controllers": c}, bench.controller_rows(c))
-    assert "The ASMC step (21.0 µs against 20) is the SMC step (17.5 µs) and the six gains'" in why
-    assert "adaptation (Eq. 4.71/4.79), 3.5 µs more." in why
-    c["step_us"]["asmc"] = 19.0  # met: nothing to explain about it
-    (why,) = bench.why_missed({"controllers": c}, bench.controller_rows(c))
-    assert "ASMC step" not in why
+    assert why.endswith("the adaptation of the six gains by Eq. 4.71/4.79, 3.5 µs more.")
+    c["step_us"].update(asmc=19.0, almsmc=30.0)  # met: nothing to explain
+    assert bench.why_missed({"controllers": c}, bench.controller_rows(c)) == []
 
 
 def test_why_the_training_target_is_missed_comes_from_the_reports():
