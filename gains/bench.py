@@ -450,6 +450,18 @@ class _Timed:
         return getattr(self._obj, name)
 
 
+def timing_wrap(spent: dict[str, float]) -> Any:
+    """The ``wrap(role, obj)`` of :func:`gains.sweep.fly_inprocess` that times a run's parts into
+    ``spent`` (:func:`new_spent`): the calls of :data:`SPLIT_CALLS` and the step hook."""
+
+    def wrap(role: str, obj: Any) -> Any:
+        if role == "hook":
+            return _timer(obj, "hook", spent)
+        return _Timed(obj, SPLIT_CALLS[role], spent)
+
+    return wrap
+
+
 def split_us(spent: dict[str, float], steps: int) -> dict[str, float]:
     """µs per step of each timed part, and ``rest``: the time between the timed calls (the loop
     itself and the timers' own cost, ≈ 0.2-0.5 µs a call), from the first call's start to the last
@@ -476,22 +488,10 @@ def timed_run(seconds: float, controller: str = "smc") -> tuple[Any, list[dict[s
 
     def fly() -> None:
         spent = new_spent()
-
-        def wrap(role: str, obj: Any) -> Any:
-            if role == "hook":
-                return _timer(obj, "hook", spent)
-            return _Timed(obj, SPLIT_CALLS[role], spent)
-
-        rec, _, _ = fly_inprocess(spec, sc, wrap=wrap)
-        steps = len(rec)
-        total = (spent["end"] - spent["start"]) / steps * 1e6
+        rec, _, _ = fly_inprocess(spec, sc, wrap=timing_wrap(spent))
+        us = split_us(spent, len(rec))
         splits.append(
-            {
-                "controller": controller,
-                "steps": steps,
-                "total_us": total,
-                "us_per_step": split_us(spent, steps),
-            }
+            {"controller": controller, "steps": len(rec), "total_us": sum(us.values()), "us_per_step": us}
         )
 
     return fly, splits
@@ -931,6 +931,8 @@ def why_missed(report: dict[str, Any], rows: list[Row]) -> list[str]:
     if "mavlink" in missed and isinstance(m, dict):
         steps = FLIGHT_S * CONTROL_RATE
         pp = steps / m["ping_pong"]["cycles_per_s"]
+        cps, fly = m.get("cycles_per_s"), _scaled_fly_wall(m)
+        loop = isinstance(cps, (int, float)) and cps > 0
         out.append(
             f"**Lockstep flight.** Two Python processes exchanging the same MAVLink messages over UDP, "
             f"with no controller and no physics, need {pp:.1f} s for the {steps:,.0f} cycles of a "
@@ -940,14 +942,14 @@ def why_missed(report: dict[str, Any], rows: list[Row]) -> list[str]:
                 f": at its {cps:,.0f} cycles/s the {steps:,.0f} cycles take {steps / cps:.1f} s, "
                 f"{steps / cps - pp:.1f} s more than the exchange alone ({1e6 / cps:.0f} µs a cycle "
                 f"against the ping-pong's {pp / steps * 1e6:.0f} µs)"
-                if isinstance(cps := m.get("cycles_per_s"), (int, float)) and cps > 0
+                if loop
                 else ""
             )
             + (
                 f"; the flight's other {fly - steps / cps:.1f} s of wall ({fly:.1f} s in all) are its start "
                 f"(the vehicle process, heartbeat, configuration, arming, the pre-stream) and its landing, "
                 f"which do not grow with the flight."
-                if isinstance(fly := _scaled_fly_wall(m), float) and isinstance(cps, (int, float)) and cps > 0
+                if loop and fly is not None
                 else "."
             )
         )

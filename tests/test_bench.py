@@ -174,15 +174,8 @@ def test_the_timed_run_flies_the_same_numbers():
 
     spec, sc = RunSpec("noise", Variant("asmc", "asmc"), 1, 2.0, 250.0), SCENARIOS["noise"]
     spent = bench.new_spent()
-
-    def wrap(role, obj):
-        return (
-            bench._timer(obj, "hook", spent)
-            if role == "hook"
-            else bench._Timed(obj, bench.SPLIT_CALLS[role], spent)
-        )
-
-    (plain, o1, p1), (timed, o2, p2) = fly_inprocess(spec, sc), fly_inprocess(spec, sc, wrap=wrap)
+    plain, o1, p1 = fly_inprocess(spec, sc)
+    timed, o2, p2 = fly_inprocess(spec, sc, wrap=bench.timing_wrap(spent))
     assert len(plain) == len(timed) == 500 and o1 == o2 and np.array_equal(p1, p2)
     for k in ("t", "state", "truth", "ref", "u", "att", "gains"):
         assert np.array_equal(getattr(plain, k), getattr(timed, k)), k
